@@ -1,0 +1,1 @@
+"""The HTTP face of cgahand: FastAPI app, schemas, errors and stores."""
