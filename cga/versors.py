@@ -13,10 +13,12 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from cga._validate import as_multivector, as_points, as_scalars
-from cga.conversions import _translation, quaternion_to_matrix, rotor_to_quaternion
+from cga.conversions import _motor_from, _translation, quaternion_to_matrix, rotor_to_quaternion
 from cga.layout import GRADES, N_BLADES
 from cga.products import _gp, reverse
 
@@ -152,13 +154,52 @@ def exp(B: object) -> np.ndarray:
     algebra spanned by 1 and q: ``f(s + q) = ½(f(s+r) + f(s−r)) + f[s+r, s−r] q`` with
     ``r = √Q`` (real or imaginary) and ``f[·,·]`` the divided difference, which is
     ``f'(s)`` when ``Q = 0``, the case of every Euclidean motion (the screws of
-    eqs. 29–30). Only grade 2 may be present; other grades raise ValueError.
+    eqs. 29–30), for which a cheaper closed form in the rotation vector and the
+    slide is used. Only grade 2 may be present; other grades raise ValueError.
     """
     B = as_multivector(B, "B")
     other = np.abs(B[..., ~_BIVECTOR]).max(initial=0.0)
     if other > 1e-12 * max(1.0, float(np.abs(B).max(initial=0.0))):
         raise ValueError("expected a bivector (grade 2 only), got other grades too")
     B = B * _BIVECTOR
+    flat = B.reshape(-1, N_BLADES)
+    out = np.empty_like(flat)
+    screw = _is_screw(flat)
+    out[screw] = _exp_screw(flat[screw])
+    out[~screw] = _exp_general(flat[~screw])
+    return out.reshape(B.shape)
+
+
+def _is_screw(B: np.ndarray) -> np.ndarray:
+    """Rows that generate Euclidean motions: ``−½ ω I₃ − ½ v e∞`` (no e45, e_i4 = e_i5)."""
+    scale = np.maximum(np.abs(B).max(axis=-1), 1e-300)
+    off = np.abs(B[:, [_E14, _E24, _E34]] - B[:, [_E15, _E25, _E35]]).max(axis=-1)
+    return np.maximum(off, np.abs(B[:, 15])) <= 1e-14 * scale
+
+
+def _exp_screw(B: np.ndarray) -> np.ndarray:
+    """exp of screw bivectors ``(n, 32)`` in the rotation vector ω and the slide v.
+
+    ``R = cos(φ/2) − sin(φ/2) n I₃`` and ``t = v + (1 − cos φ)/φ² ω × v +
+    (φ − sin φ)/φ³ ω × (ω × v)``, the inverse of the relation :func:`log` uses; the
+    same motor as the general formula, checked in the tests.
+    """
+    omega = np.stack([-2 * B[:, _E23], 2 * B[:, _E13], -2 * B[:, _E12]], axis=-1)
+    v = -2 * B[:, [_E14, _E24, _E34]]
+    phi = np.linalg.norm(omega, axis=-1)
+    small = phi < 1e-3
+    p = np.where(small, 1.0, phi)
+    half_sinc = np.where(small, 0.5 - phi**2 / 48 + phi**4 / 3840, np.sin(p / 2) / p)
+    a = np.where(small, 0.5 - phi**2 / 24 + phi**4 / 720, (1 - np.cos(p)) / p**2)
+    b = np.where(small, 1 / 6 - phi**2 / 120 + phi**4 / 5040, (p - np.sin(p)) / p**3)
+    q = np.concatenate([half_sinc[:, None] * omega, np.cos(phi / 2)[:, None]], axis=-1)
+    wv = np.cross(omega, v)
+    t = v + a[:, None] * wv + b[:, None] * np.cross(omega, wv)
+    return _motor_from(q, t)
+
+
+def _exp_general(B: np.ndarray) -> np.ndarray:
+    """exp of any bivectors ``(n, 32)`` by the ``f(s + q)`` evaluation above."""
     BB = _gp(B, B)
     s = BB[..., 0].astype(complex)
     q = BB * _QUADVECTOR
@@ -284,6 +325,39 @@ def _rigid_from_motor(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return quaternion_to_matrix(q), _translation(M / scale[..., None], q)
 
 
+def _single_motor_matrix(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(R (3, 3), t (3, 1))`` of one motor in plain floats: the closed forms of
+    :func:`cga.conversions.quaternion_to_matrix` and ``_translation``, made homogeneous
+    in M so that any weight works. The per-call cost is what matters here.
+    """
+    m = M.tolist()
+    w, b12, b13, b23 = m[_S], m[_E12], m[_E13], m[_E23]
+    u1, u2, u3, u4 = m[_E14], m[_E24], m[_E34], m[_E1234]
+    n2 = w * w + b12 * b12 + b13 * b13 + b23 * b23
+    if not (n2 > 1e-300 and math.isfinite(n2 + u1 + u2 + u3 + u4)):
+        raise ValueError("expected `M` to be a finite motor with a nonzero rotor part")
+    k = 1.0 / n2
+    qx, qy, qz = -b23, b13, -b12
+    g1, g2, g3, h = -2 * u1, -2 * u2, -2 * u3, -2 * u4
+    rt = np.array(
+        [
+            (w * w + qx * qx - qy * qy - qz * qz) * k,
+            2 * (qx * qy - qz * w) * k,
+            2 * (qx * qz + qy * w) * k,
+            2 * (qx * qy + qz * w) * k,
+            (w * w - qx * qx + qy * qy - qz * qz) * k,
+            2 * (qy * qz - qx * w) * k,
+            2 * (qx * qz - qy * w) * k,
+            2 * (qy * qz + qx * w) * k,
+            (w * w - qx * qx - qy * qy + qz * qz) * k,
+            (w * g1 + b12 * g2 + b13 * g3 + h * b23) * k,
+            (w * g2 - b12 * g1 + b23 * g3 - h * b13) * k,
+            (w * g3 - b13 * g1 - b23 * g2 + h * b12) * k,
+        ]
+    )
+    return rt[:9].reshape(3, 3), rt[9:].reshape(3, 1)
+
+
 def transform_points(M: object, points: object) -> np.ndarray:
     """Apply motors to Euclidean points: ``down(M up(x) M~)`` in closed form, ``(..., 3)``.
 
@@ -291,40 +365,27 @@ def transform_points(M: object, points: object) -> np.ndarray:
     ----------
     M : (32,) or (..., 32) array_like
         One motor for all points (then this is a single matrix product
-        ``x @ R.T + t``) or one per point, broadcasting against ``points``' leading axes.
+        ``(R xᵀ + t)ᵀ``) or one per point, broadcasting against ``points``' leading axes.
     points : (..., 3) array_like
+
+    Returns
+    -------
+    (..., 3) float64
+        For one motor and ``(N, 3)`` points, a Fortran-ordered array (the transpose of
+        a C-ordered ``(3, N)`` one); it behaves like any other array.
     """
     M = np.asarray(M, dtype=np.float64)
     x = np.asarray(points, dtype=np.float64)
     if M.shape == (N_BLADES,) and x.ndim >= 1 and x.shape[-1] == 3:
-        w, b12, b13, b23 = M[[_S, _E12, _E13, _E23]].tolist()
-        n2 = w * w + b12 * b12 + b13 * b13 + b23 * b23
-        if not (n2 > 1e-300 and np.isfinite(n2)):
-            raise ValueError("expected `M` to be a finite motor with a nonzero rotor part")
-        s = 1.0 / np.sqrt(n2)
-        w, b12, b13, b23 = w * s, b12 * s, b13 * s, b23 * s
-        qx, qy, qz = -b23, b13, -b12
-        g1, g2, g3, h = (-2 * s * c for c in M[[_E14, _E24, _E34, _E1234]].tolist())
-        t = np.array(
-            [
-                w * g1 + b12 * g2 + b13 * g3 + h * b23,
-                w * g2 - b12 * g1 + b23 * g3 - h * b13,
-                w * g3 - b13 * g1 - b23 * g2 + h * b12,
-            ]
-        )
-        rot_t = np.array(
-            [
-                [1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qz * w), 2 * (qx * qz - qy * w)],
-                [2 * (qx * qy - qz * w), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz + qx * w)],
-                [2 * (qx * qz + qy * w), 2 * (qy * qz - qx * w), 1 - 2 * (qx * qx + qy * qy)],
-            ]
-        )
-        out = x @ rot_t
-        out += t
-        if not np.isfinite(t).all() or not np.isfinite(np.add.reduce(out, axis=None)):
-            as_points(x, "points")  # names the offending input
-            raise ValueError("expected `M` to be finite, got NaN or infinity")
-        return out
+        rot, t = _single_motor_matrix(M)
+        flat = x.reshape(-1, 3)
+        # (R xᵀ + t)ᵀ: one BLAS product, and t added along the long axis
+        out_t = rot @ flat.T
+        out_t += t
+        if not math.isfinite(float(np.add.reduce(out_t, axis=None))):
+            as_points(x, "points")  # names a non-finite input
+            raise ValueError("expected `points` small enough to move, got an overflow")
+        return out_t.T if x.ndim == 2 else out_t.T.reshape(x.shape)
     M = as_multivector(M, "M")
     x = as_points(x, "points")
     rot, t = _rigid_from_motor(M)

@@ -80,7 +80,7 @@ def test_transform_points_refuses_non_finite(rng):
         cga.transform_points(M, x)
     bad = M.copy()
     bad[8] = np.inf
-    with pytest.raises(ValueError, match="`M` to be finite"):
+    with pytest.raises(ValueError, match="finite motor"):
         cga.transform_points(bad, x[:2])
     with pytest.raises(ValueError, match=r"shape \(\.\.\., 3\)"):
         cga.transform_points(M, np.zeros((4, 2)))
@@ -198,3 +198,15 @@ def test_motors_are_unit_and_preserve_distances(axis, angle, t):
 def test_exp_log_round_trip_property(axis, angle, t):
     M = cga.motor(cga.rotor(axis, angle), t)
     _same_up_to_sign(cga.exp(cga.log(M))[None], M[None], atol=1e-11)
+
+
+def test_screw_fast_path_equals_the_general_formula(rng):
+    from cga.versors import _exp_general, _exp_screw, _is_screw
+
+    M = random_motor(rng, 500, angle=rng.uniform(-np.pi, np.pi, 500))
+    B = cga.log(M)
+    B[:5, [6, 7, 10]] *= 1e-9  # tiny rotations take the series
+    assert _is_screw(B).all()
+    assert_allclose(_exp_screw(B), _exp_general(B), atol=1e-12)
+    general = random_bivector(rng, 10)
+    assert not _is_screw(general).any()
