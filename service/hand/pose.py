@@ -1,0 +1,229 @@
+"""Tracked joint poses from a client: validation and conversion to 4x4 matrices.
+
+Each joint arrives as ``{"position": [x, y, z], "orientation": [x, y, z, w]}`` (metres,
+unit quaternion, WebXR order) or as ``{"matrix": [16 floats]}`` (column-major, as
+``XRRigidTransform.matrix``), optionally with ``"radius"`` (metres). OpenXR's optional
+``palm`` joint is accepted and kept aside (``has_palm``); it is not part of the
+skeleton.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from numbers import Real
+
+import numpy as np
+
+from service.errors import InvalidInput
+from service.hand.joints import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PALM
+from service.hand.transforms import matrix_to_quaternion, pose_matrix, quaternion_to_matrix
+
+__all__ = [
+    "JointPoses",
+    "matrix_to_quaternion",
+    "parse_joint_poses",
+    "parse_matrix",
+    "parse_pose",
+    "pose_matrix",
+    "quaternion_to_matrix",
+]
+
+QUATERNION_NORM_TOL = 1e-2
+"""Largest accepted deviation of a quaternion's norm from 1 (it is then normalised)."""
+ROTATION_TOL = 1e-4
+"""Largest accepted entry of ``R^T R - I`` (and of ``det R - 1``) for a matrix pose."""
+
+
+@dataclass(frozen=True, eq=False)
+class JointPoses:
+    """The 25 joint poses of one tracked hand.
+
+    Attributes
+    ----------
+    matrices : (25, 4, 4) float64
+        Joint frame -> world, in :data:`service.hand.joints.JOINT_NAMES` order. Joints
+        not given (``require_all=False``) are NaN.
+    radii : (25,) float64
+        Tracked joint radii in metres, NaN where not given.
+    has_palm : bool
+        Whether the input carried OpenXR's ``palm`` joint.
+    palm : (4, 4) float64 or None
+        The palm pose when given.
+    """
+
+    matrices: np.ndarray
+    radii: np.ndarray
+    has_palm: bool = False
+    palm: np.ndarray | None = None
+
+    @property
+    def present(self) -> np.ndarray:
+        """(25,) bool: which joints were given."""
+        return np.all(np.isfinite(self.matrices), axis=(1, 2))
+
+    @property
+    def positions(self) -> np.ndarray:
+        """(25, 3) float64: joint positions."""
+        return self.matrices[:, :3, 3]
+
+
+def _vector(value: object, field: str, n: int, where: str) -> np.ndarray:
+    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+        raise InvalidInput(
+            f"expected `{field}` of {where} to be a list of {n} numbers, got {type(value).__name__}"
+        )
+    if len(value) != n:  # type: ignore[arg-type]
+        raise InvalidInput(
+            f"expected `{field}` of {where} to have {n} components, got {len(value)}"  # type: ignore[arg-type]
+        )
+    out = np.empty(n)
+    for i, c in enumerate(value):  # type: ignore[union-attr]
+        if isinstance(c, bool) or not isinstance(c, (Real, np.floating, np.integer)):
+            raise InvalidInput(
+                f"expected `{field}` of {where} to hold numbers, got {type(c).__name__} at [{i}]"
+            )
+        out[i] = float(c)
+    if not np.all(np.isfinite(out)):
+        raise InvalidInput(f"expected `{field}` of {where} to be finite, got NaN or infinity")
+    return out
+
+
+def parse_matrix(value: object, where: str = "the joint") -> np.ndarray:
+    """Validate a column-major 16-float rigid transform.
+
+    Parameters
+    ----------
+    value : sequence of 16 numbers
+        Column-major (``XRRigidTransform.matrix``).
+    where : str
+        Used in error messages.
+
+    Returns
+    -------
+    (4, 4) float64
+    """
+    m = _vector(value, "matrix", 16, where).reshape(4, 4).T
+    r = m[:3, :3]
+    if np.max(np.abs(m[3] - [0.0, 0.0, 0.0, 1.0])) > ROTATION_TOL:
+        raise InvalidInput(
+            f"expected the last row of `matrix` of {where} to be [0, 0, 0, 1], got {m[3].tolist()}"
+        )
+    err = float(np.max(np.abs(r.T @ r - np.eye(3))))
+    if err > ROTATION_TOL:
+        raise InvalidInput(
+            f"expected `matrix` of {where} to have an orthonormal rotation "
+            f"(|RᵀR − I| ≤ {ROTATION_TOL}), got deviation {err:.3g}"
+        )
+    det = float(np.linalg.det(r))
+    if abs(det - 1.0) > ROTATION_TOL:
+        raise InvalidInput(
+            f"expected `matrix` of {where} to be a proper rotation (det +1), got det {det:.6g}"
+        )
+    # re-orthonormalise the tiny residual so downstream code sees an exact rotation
+    out = pose_matrix(m[:3, 3], matrix_to_quaternion(r))
+    return out
+
+
+def parse_pose(value: object, where: str = "the joint") -> tuple[np.ndarray, float]:
+    """Validate one joint's pose.
+
+    Parameters
+    ----------
+    value : mapping
+        ``{"position", "orientation"}`` or ``{"matrix"}``, optional ``"radius"``.
+    where : str
+        Used in error messages (``"joint 'wrist'"``).
+
+    Returns
+    -------
+    matrix : (4, 4) float64
+    radius : float
+        NaN when not given.
+    """
+    if not isinstance(value, Mapping):
+        raise InvalidInput(f"expected {where} to be an object, got {type(value).__name__}")
+    if "matrix" in value:
+        if "position" in value or "orientation" in value:
+            raise InvalidInput(
+                f"expected {where} to have either `matrix` or `position`/`orientation`, got both"
+            )
+        m = parse_matrix(value["matrix"], where)
+    else:
+        for key in ("position", "orientation"):
+            if key not in value:
+                raise InvalidInput(f"expected {where} to have `{key}` (or a `matrix`)")
+        p = _vector(value["position"], "position", 3, where)
+        q = _vector(value["orientation"], "orientation", 4, where)
+        norm = float(np.linalg.norm(q))
+        if norm == 0.0:
+            raise InvalidInput(f"expected `orientation` of {where} to be a unit quaternion, got 0")
+        if abs(norm - 1.0) > QUATERNION_NORM_TOL:
+            raise InvalidInput(
+                f"expected `orientation` of {where} to be a unit quaternion, got norm {norm:.6g}"
+            )
+        m = pose_matrix(p, q / norm)
+    radius = math.nan
+    if value.get("radius") is not None:
+        r = value["radius"]
+        if isinstance(r, bool) or not isinstance(r, (Real, np.floating, np.integer)):
+            raise InvalidInput(
+                f"expected `radius` of {where} to be a number, got {type(r).__name__}"
+            )
+        radius = float(r)
+        if not math.isfinite(radius) or radius < 0:
+            raise InvalidInput(
+                f"expected `radius` of {where} to be finite and non-negative, got {radius}"
+            )
+    return m, radius
+
+
+def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True) -> JointPoses:
+    """Validate a client's joint poses and stack them in WebXR joint order.
+
+    Parameters
+    ----------
+    joints : mapping of str to mapping
+        Joint name -> ``{"position": [x, y, z], "orientation": [x, y, z, w]}`` or
+        ``{"matrix": [16 floats, column-major]}``, optional ``"radius"``. The 25 WebXR
+        names plus optionally ``"palm"``.
+    require_all : bool
+        When true (default) every one of the 25 joints must be present; otherwise the
+        missing ones are NaN in the result.
+
+    Returns
+    -------
+    JointPoses
+
+    Raises
+    ------
+    InvalidInput
+        Unknown or missing joints (all named in one message), malformed or non-finite
+        values, non-unit quaternions, non-rigid matrices.
+    """
+    if not isinstance(joints, Mapping):
+        raise InvalidInput(f"expected `joints` to be an object, got {type(joints).__name__}")
+    unknown = [k for k in joints if k not in JOINT_INDEX and k != PALM]
+    if unknown:
+        raise InvalidInput(
+            f"unknown joint name(s) {sorted(map(str, unknown))}; expected WebXR joint names "
+            f"such as {', '.join(repr(n) for n in JOINT_NAMES[:4])}, ... (25 names, plus "
+            f"optional {PALM!r})"
+        )
+    missing = [n for n in JOINT_NAMES if n not in joints]
+    if missing and require_all:
+        if len(missing) == 1:
+            raise InvalidInput(f"joint {missing[0]!r} is missing")
+        raise InvalidInput(f"{len(missing)} joints are missing: {', '.join(missing)}")
+    matrices = np.full((NUM_JOINTS, 4, 4), np.nan)
+    radii = np.full(NUM_JOINTS, np.nan)
+    for name, value in joints.items():
+        if name == PALM:
+            continue
+        i = JOINT_INDEX[name]
+        matrices[i], radii[i] = parse_pose(value, f"joint {name!r}")
+    palm = None
+    if PALM in joints:
+        palm, _ = parse_pose(joints[PALM], f"joint {PALM!r}")
+    return JointPoses(matrices=matrices, radii=radii, has_palm=palm is not None, palm=palm)

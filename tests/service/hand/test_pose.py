@@ -1,0 +1,138 @@
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from service.errors import InvalidInput
+from service.hand.joints import JOINT_NAMES
+from service.hand.pose import (
+    matrix_to_quaternion,
+    parse_joint_poses,
+    pose_matrix,
+    quaternion_to_matrix,
+)
+
+
+def _random_quaternions(rng, n):
+    q = rng.normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def _joints(rng, palm=False):
+    q = _random_quaternions(rng, 26)
+    p = rng.normal(scale=0.1, size=(26, 3))
+    names = [*JOINT_NAMES, "palm"] if palm else list(JOINT_NAMES)
+    return {
+        n: {"position": p[i].tolist(), "orientation": q[i].tolist()} for i, n in enumerate(names)
+    }
+
+
+def test_quaternion_matrix_round_trip():
+    rng = np.random.default_rng(1)
+    q = _random_quaternions(rng, 200)
+    r = quaternion_to_matrix(q)
+    assert_allclose(np.swapaxes(r, 1, 2) @ r, np.broadcast_to(np.eye(3), r.shape), atol=1e-12)
+    assert_allclose(np.linalg.det(r), 1.0, atol=1e-12)
+    back = matrix_to_quaternion(r)
+    sign = np.sign(np.sum(back * q, axis=1, keepdims=True))
+    assert_allclose(back, sign * q, atol=1e-12)
+
+
+def test_quaternion_convention_is_xyzw():
+    # 90 deg about +Z maps +X to +Y
+    q = np.array([0.0, 0.0, np.sin(np.pi / 4), np.cos(np.pi / 4)])
+    assert_allclose(quaternion_to_matrix(q) @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-15)
+
+
+@pytest.mark.parametrize("axis", [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [1.0, 1.0, 0]])
+def test_shepperd_is_robust_at_180_degrees(axis):
+    a = np.array(axis) / np.linalg.norm(axis)
+    q = np.array([*a, 0.0])
+    back = matrix_to_quaternion(quaternion_to_matrix(q))
+    assert_allclose(np.abs(back), np.abs(q), atol=1e-12)
+
+
+def test_pose_matrix_batched():
+    rng = np.random.default_rng(2)
+    q = _random_quaternions(rng, 5)
+    p = rng.normal(size=(5, 3))
+    t = pose_matrix(p, q)
+    assert t.shape == (5, 4, 4)
+    assert_allclose(t[:, :3, 3], p, atol=0)
+    assert_allclose(t[:, 3], np.tile([0, 0, 0, 1.0], (5, 1)), atol=0)
+
+
+def test_parse_position_orientation_and_matrix_agree():
+    rng = np.random.default_rng(3)
+    joints = _joints(rng, palm=True)
+    poses = parse_joint_poses(joints)
+    assert poses.has_palm and poses.matrices.shape == (25, 4, 4)
+    assert np.all(np.isnan(poses.radii))
+    as_matrix = {n: {"matrix": poses.matrices[i].T.ravel().tolist(), "radius": 0.01}
+                 for i, n in enumerate(JOINT_NAMES)}
+    again = parse_joint_poses(as_matrix)
+    assert not again.has_palm
+    assert_allclose(again.matrices, poses.matrices, atol=1e-12)
+    assert_allclose(again.radii, 0.01, atol=0)
+
+
+def test_quaternions_are_normalised():
+    rng = np.random.default_rng(4)
+    joints = _joints(rng)
+    joints["wrist"]["orientation"] = [0.0, 0.0, 0.0, 1.005]
+    poses = parse_joint_poses(joints)
+    assert_allclose(poses.matrices[0, :3, :3], np.eye(3), atol=1e-12)
+
+
+def test_missing_joints_are_all_named():
+    rng = np.random.default_rng(5)
+    joints = _joints(rng)
+    del joints["index-finger-tip"], joints["thumb-tip"]
+    with pytest.raises(InvalidInput, match="thumb-tip, index-finger-tip"):
+        parse_joint_poses(joints)
+    del joints["wrist"]
+    partial = parse_joint_poses(joints, require_all=False)
+    assert np.isnan(partial.matrices[0]).all() and partial.present.sum() == 22
+
+
+def test_one_missing_joint():
+    joints = _joints(np.random.default_rng(6))
+    del joints["index-finger-tip"]
+    with pytest.raises(InvalidInput, match="joint 'index-finger-tip' is missing"):
+        parse_joint_poses(joints)
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ({"position": [0, 0], "orientation": [0, 0, 0, 1]}, "`position` .* 3 components, got 2"),
+        ({"position": [0, 0, 0], "orientation": [0, 0, 1]}, "`orientation` .* 4 components, got 3"),
+        ({"position": [0, 0, float("nan")], "orientation": [0, 0, 0, 1]}, "finite"),
+        ({"position": [0, 0, float("inf")], "orientation": [0, 0, 0, 1]}, "finite"),
+        ({"position": [0, 0, 0], "orientation": [0, 0, 0, 0]}, "unit quaternion, got 0"),
+        ({"position": [0, 0, 0], "orientation": [0, 0, 0, 1.5]}, "norm 1.5"),
+        ({"position": "abc", "orientation": [0, 0, 0, 1]}, "list of 3 numbers"),
+        ({"position": [0, "a", 0], "orientation": [0, 0, 0, 1]}, "numbers"),
+        ({"position": [0, True, 0], "orientation": [0, 0, 0, 1]}, "numbers"),
+        ({"orientation": [0, 0, 0, 1]}, "`position`"),
+        ({"matrix": [1.0] * 15}, "16 components, got 15"),
+        ({"matrix": [2, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}, "orthonormal"),
+        ({"matrix": [-1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}, "det"),
+        ({"matrix": [1, 0, 0, 0.5, 0, 1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]}, "last row"),
+        ({"position": [0, 0, 0], "orientation": [0, 0, 0, 1], "radius": -1}, "radius"),
+        ("not an object", "object"),
+    ],
+)
+def test_bad_joint_values(value, message):
+    joints = _joints(np.random.default_rng(7))
+    joints["wrist"] = value
+    with pytest.raises(InvalidInput, match=message):
+        parse_joint_poses(joints)
+
+
+def test_unknown_joint_names():
+    joints = _joints(np.random.default_rng(8))
+    joints["index-finger-knuckle"] = joints["wrist"]
+    with pytest.raises(InvalidInput, match=r"index-finger-knuckle.*'wrist'"):
+        parse_joint_poses(joints)
+    with pytest.raises(InvalidInput, match="object"):
+        parse_joint_poses([1, 2])
