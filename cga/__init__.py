@@ -67,6 +67,14 @@ from cga.products import (
     scalar_product,
     undual,
 )
+from cga.screws import (
+    apply_exp_coordinates,
+    apply_exp_coordinates_soa,
+    log_coordinates,
+    rigid_log_coordinates,
+    screw_motor,
+    screw_parameters,
+)
 from cga.triangle import Triangle
 from cga.versors import (
     apply_versor,
@@ -74,8 +82,6 @@ from cga.versors import (
     log,
     motor,
     rotor,
-    screw_motor,
-    screw_parameters,
     transform_points,
     translator,
 )
@@ -93,6 +99,8 @@ __all__ = [
     "N_BLADES",
     "Intersection",
     "Triangle",
+    "apply_exp_coordinates",
+    "apply_exp_coordinates_soa",
     "apply_versor",
     "blade_index",
     "circle_through",
@@ -115,6 +123,7 @@ __all__ = [
     "line_sphere",
     "line_through",
     "log",
+    "log_coordinates",
     "matrix4_to_motor",
     "matrix_to_quaternion",
     "matrix_to_rotor",
@@ -139,6 +148,7 @@ __all__ = [
     "regressive_product",
     "reverse",
     "right_contraction",
+    "rigid_log_coordinates",
     "rotor",
     "rotor_to_matrix",
     "rotor_to_quaternion",

@@ -6,7 +6,7 @@
 * ``translator(t) = exp(−½ t e∞) = 1 − ½ t e∞`` (eq. 13).
 * ``motor(R, t) = T(t) R``: rotate, then translate; the rigid map ``x ↦ R x + t`` of a
   pose matrix ``[R | t]``. Eq. 15's ``T R T~`` is the rotation about an axis through
-  ``t``: :func:`screw_motor` builds that and general screws (eqs. 29–30).
+  ``t``: :func:`cga.screws.screw_motor` builds that and general screws (eqs. 29–30).
 * ``exp`` of any bivector in closed form, ``log`` of any motor, robust at 0°, near and
   at 180° and for pure translations.
 """
@@ -20,7 +20,7 @@ import numpy as np
 from cga._validate import as_multivector, as_points, as_scalars
 from cga.conversions import _motor_from, _translation, quaternion_to_matrix, rotor_to_quaternion
 from cga.layout import GRADES, N_BLADES
-from cga.products import _gp, reverse
+from cga.products import _gp
 
 __all__ = [
     "apply_versor",
@@ -28,8 +28,6 @@ __all__ = [
     "log",
     "motor",
     "rotor",
-    "screw_motor",
-    "screw_parameters",
     "transform_points",
     "translator",
 ]
@@ -267,51 +265,6 @@ def log(M: object) -> np.ndarray:
         out[..., i4] = -0.5 * v[..., k]
         out[..., i5] = -0.5 * v[..., k]
     return out
-
-
-# ---------------------------------------------------------------------------------------
-# screws (eqs. 29–30)
-
-
-def screw_motor(point: object, direction: object, angle: object, slide: object = 0.0) -> np.ndarray:
-    """Screw motion ``(..., 32)``: rotate by ``angle`` about the line through ``point``
-    along ``direction`` (right-hand rule) and slide ``slide`` metres along it.
-
-    This is eq. 29–30: ``T R_θ T~ = exp(−θ/2 (L + e∞ (t·L)))``, the rotor about the
-    axis through the origin carried to the line by the translator of ``point``.
-    """
-    p = as_points(point, "point")
-    n = _unit(as_points(direction, "direction"), "direction")
-    theta = as_scalars(angle, "angle")
-    d = as_scalars(slide, "slide")
-    T = translator(p)
-    R = rotor(n, theta)
-    M = _gp(_gp(T, R), reverse(T))
-    return _gp(translator(n * d[..., None]), M)
-
-
-def screw_parameters(M: object) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Screw axis of a motor (Chasles): ``point (..., 3)`` on the axis nearest the origin,
-    unit ``direction (..., 3)``, ``angle (...)`` in [0, π] and ``slide (...)`` along it.
-
-    For a pure translation the direction is that of the translation, the point is the
-    origin and the angle 0.
-    """
-    B = log(M)
-    omega = np.stack([-2 * B[..., _E23], 2 * B[..., _E13], -2 * B[..., _E12]], axis=-1)
-    v = -2 * np.stack([B[..., _E14], B[..., _E24], B[..., _E34]], axis=-1)
-    angle = np.linalg.norm(omega, axis=-1)
-    rot = angle > 1e-12
-    safe = np.where(rot, angle, 1.0)
-    n_rot = omega / safe[..., None]
-    vlen = np.linalg.norm(v, axis=-1)
-    n_tr = v / np.where(vlen > 0, vlen, 1.0)[..., None]
-    direction = np.where(rot[..., None], n_rot, n_tr)
-    slide = np.einsum("...i,...i->...", v, direction)
-    # the e∞ part of a rotation about the line through c is −φ/2 (c × n) e∞ (see log)
-    v_perp = v - slide[..., None] * direction
-    point = np.where(rot[..., None], np.cross(direction, v_perp) / safe[..., None], 0.0)
-    return point, direction, angle, slide
 
 
 # ---------------------------------------------------------------------------------------

@@ -231,3 +231,46 @@ class HandModel:
             bind=bind,
             joint_radius=self.joint_radius * s,
         )
+
+    def subdivided(self, iterations: int = 1) -> HandModel:
+        """A copy with every triangle split into four at its edge midpoints.
+
+        New vertices take the mean of their two end points' weights (kept to the four
+        largest, renormalised); each child triangle keeps its parent's label. Four
+        times the triangles per iteration: a way to a dense hand of the same shape.
+        """
+        if iterations < 0:
+            raise InvalidInput(f"expected `iterations` ≥ 0, got {iterations}")
+        model = self
+        for _ in range(iterations):
+            model = model._split_once()
+        return model
+
+    def _split_once(self) -> HandModel:
+        v, f = self.vertices, self.faces
+        nv = len(v)
+        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        unique, inverse = np.unique(edges, axis=0, return_inverse=True)
+        mid = nv + inverse.reshape(3, -1).T  # (F, 3): midpoints of edges 01, 12, 20
+        a, b, c = f.T
+        ab, bc, ca = mid.T
+        faces = np.concatenate(
+            [np.stack(t, axis=1) for t in ((a, ab, ca), (ab, b, bc), (ca, bc, c), (ab, bc, ca))]
+        )
+        dense = np.zeros((nv, NUM_JOINTS))
+        np.put_along_axis(dense, self.weight_joints, self.weights, axis=1)
+        dense = np.concatenate([dense, 0.5 * (dense[unique[:, 0]] + dense[unique[:, 1]])])
+        order = np.argsort(-dense, axis=1, kind="stable")[:, :4]
+        weights = np.take_along_axis(dense, order, axis=1)
+        weights /= weights.sum(axis=1, keepdims=True)
+        vertices = np.concatenate([v, 0.5 * (v[unique[:, 0]] + v[unique[:, 1]])])
+        labels = np.concatenate([self.vertex_labels, self.vertex_labels[unique[:, 0]]])
+        return dataclasses.replace(
+            self,
+            vertices=vertices,
+            faces=faces,
+            weights=weights,
+            weight_joints=order,
+            face_labels=np.tile(self.face_labels, 4),
+            vertex_labels=labels,
+        )

@@ -74,3 +74,21 @@ def test_reflection_in_bind_is_rejected(right_hand):
     kw["bind"] = bind
     with pytest.raises(InvalidInput, match="thumb-phalanx-distal"):
         HandModel(**kw)
+
+
+def test_subdivided_hand_keeps_shape_weights_and_labels():
+    from service.hand.builtin import default_hand
+
+    hand = default_hand("right")
+    dense = hand.subdivided(1)
+    assert dense.triangles == 4 * hand.triangles
+    f = hand.faces
+    edges = np.unique(np.sort(np.concatenate([f[:, :2], f[:, 1:], f[:, ::2]]), axis=1), axis=0)
+    assert dense.num_vertices == hand.num_vertices + len(edges)
+    np.testing.assert_allclose(dense.weights.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(dense.vertices[: hand.num_vertices], hand.vertices, atol=0)
+    a, b, c = (dense.vertices[dense.faces[:, k]] for k in range(3))
+    volume = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6
+    a, b, c = (hand.vertices[hand.faces[:, k]] for k in range(3))
+    assert volume == pytest.approx(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6, rel=1e-9)
+    assert np.bincount(dense.face_labels).tolist() == (4 * np.bincount(hand.face_labels)).tolist()

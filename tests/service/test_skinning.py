@@ -1,0 +1,211 @@
+"""Skinning: joint artifacts on a two-bone cylinder, invariance, and independent DQS."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from scipy.spatial.transform import Rotation
+
+from service.errors import InvalidInput
+from service.hand.builtin import default_hand
+from service.hand.gltf import load_hand_file
+from service.hand.joints import NUM_JOINTS
+from service.hand.kinematics import angles_to_poses, load_preset
+from service.hand.model import HandModel
+from service.hand.synthetic import joint_rotation_motions, ring_radii, tube_model, tube_volume
+from service.skinning import joint_motions, skin
+
+RADIUS = 0.01
+LENGTH = 0.06
+JOINT_X = 0.03
+BLEND = 0.01  # weights blend over ±1 cm around the joint
+
+
+def _rigid(rotation: np.ndarray, translation) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, :3] = rotation
+    m[:3, 3] = translation
+    return m
+
+
+def _ring_min_radii(model: HandModel, skinned: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rings within 1.5 cm of the joint: rest x and the deformed ring's radius."""
+    xs, radii = ring_radii(model, skinned)
+    near = np.abs(xs - JOINT_X) <= 0.015
+    return xs[near], radii[near, 0]
+
+
+def _two_bone_motions(tube: HandModel, rotation: np.ndarray) -> np.ndarray:
+    return joint_rotation_motions(tube, 1, rotation)
+
+
+@pytest.fixture(scope="module")
+def tube() -> HandModel:
+    model = tube_model((0.0, JOINT_X), LENGTH, RADIUS, BLEND)
+    assert tube_volume(model.vertices, model.faces) > 0
+    return model
+
+
+BENDS = [30, 60, 90, 120]
+TWISTS = [90, 180]
+
+
+@pytest.mark.parametrize("method", ["cga", "dqs"])
+@pytest.mark.parametrize("degrees", BENDS)
+def test_bend_keeps_radius_andtube_volume(tube, method, degrees):
+    rot = Rotation.from_euler("z", degrees, degrees=True).as_matrix()
+    out = skin(tube, _two_bone_motions(tube, rot), method)
+    _, radii = _ring_min_radii(tube, out)
+    assert radii.min() >= 0.99 * RADIUS
+    rest = tube_volume(tube.vertices, tube.faces)
+    assert abs(tube_volume(out, tube.faces) / rest - 1) <= 0.005
+
+
+@pytest.mark.parametrize("method", ["cga", "dqs"])
+@pytest.mark.parametrize("degrees", TWISTS)
+def test_twist_keeps_radius_andtube_volume(tube, method, degrees):
+    rot = Rotation.from_euler("x", degrees, degrees=True).as_matrix()
+    out = skin(tube, _two_bone_motions(tube, rot), method)
+    _, radii = _ring_min_radii(tube, out)
+    assert radii.min() >= 0.99 * RADIUS
+    assert abs(tube_volume(out, tube.faces) / tube_volume(tube.vertices, tube.faces) - 1) <= 0.005
+
+
+@pytest.mark.parametrize("degrees", BENDS)
+def test_lbs_collapses_like_cos_half_angle(tube, degrees):
+    rot = Rotation.from_euler("z", degrees, degrees=True).as_matrix()
+    out = skin(tube, _two_bone_motions(tube, rot), "lbs")
+    xs, radii = _ring_min_radii(tube, out)
+    at_joint = radii[np.argmin(np.abs(xs - JOINT_X))]
+    assert_allclose(at_joint / RADIUS, np.cos(np.radians(degrees) / 2), atol=1e-3)
+    assert tube_volume(out, tube.faces) < tube_volume(tube.vertices, tube.faces) * (1 - 0.001)
+
+
+def test_lbs_candy_wrapper_under_half_twist(tube):
+    rot = Rotation.from_euler("x", 180, degrees=True).as_matrix()
+    _, radii = _ring_min_radii(tube, skin(tube, _two_bone_motions(tube, rot), "lbs"))
+    assert radii.min() < 0.05 * RADIUS
+
+
+def test_rigid_cracks_at_the_joint(tube):
+    rot = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    out = skin(tube, _two_bone_motions(tube, rot), "rigid")
+    edges = np.concatenate([tube.faces[:, [0, 1]], tube.faces[:, [1, 2]]])
+    stretch = np.linalg.norm(out[edges[:, 0]] - out[edges[:, 1]], axis=1)
+    rest = np.linalg.norm(tube.vertices[edges[:, 0]] - tube.vertices[edges[:, 1]], axis=1)
+    assert (stretch / rest).max() > 3  # skin torn open where the dominant joint changes
+
+
+def _random_rigid(rng) -> np.ndarray:
+    return _rigid(
+        Rotation.random(random_state=rng.integers(1 << 31)).as_matrix(), rng.normal(size=3)
+    )
+
+
+@pytest.fixture(scope="module")
+def finger() -> HandModel:
+    return tube_model((0.0, 0.03, 0.055), 0.075, RADIUS, BLEND)
+
+
+def _finger_motions(rng) -> np.ndarray:
+    motions = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
+    for j, x in ((1, 0.03), (2, 0.055)):
+        rot = Rotation.from_rotvec(rng.normal(size=3) * 0.8).as_matrix()
+        motions[j] = motions[j - 1] @ _rigid(rot, [x, 0, 0] - rot @ [x, 0, 0])
+    return motions
+
+
+@pytest.mark.parametrize("method", ["cga", "dqs", "lbs"])
+def test_invariant_to_global_motion_on_a_three_bone_finger(finger, method, rng):
+    for _ in range(10):
+        m = _finger_motions(rng)
+        g = _random_rigid(rng)
+        moved = skin(finger, g @ m, method)
+        expected = skin(finger, m, method) @ g[:3, :3].T + g[:3, 3]
+        assert_allclose(moved, expected, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["cga", "dqs", "lbs"])
+def test_invariant_to_global_motion_on_the_full_hand(method, rng):
+    hand = default_hand("right")
+    poses = angles_to_poses(hand, load_preset("grasp")["angles"])
+    m = joint_motions(hand, poses)
+    for _ in range(5):
+        g = _random_rigid(rng)
+        moved = skin(hand, g @ m, method)
+        expected = skin(hand, m, method) @ g[:3, :3].T + g[:3, 3]
+        assert_allclose(moved, expected, atol=1e-9)
+
+
+def test_literal_world_space_form_is_not_invariant(rng):
+    """Eq. 31 taken literally, exp(Σ wᵢ log Mᵢ), drifts once the hand moves."""
+    hand = default_hand("right")
+    m = joint_motions(hand, angles_to_poses(hand, load_preset("grasp")["angles"]))
+    errors = []
+    for degrees in (30.0, 170.0, 190.0):
+        g = _rigid(Rotation.from_euler("y", degrees, degrees=True).as_matrix(), [0.1, 0.2, 0.0])
+        moved = skin(hand, g @ m, "cga-world")
+        expected = skin(hand, m, "cga-world") @ g[:3, :3].T + g[:3, 3]
+        errors.append(np.linalg.norm(moved - expected, axis=1).max())
+    assert errors[0] > 1e-4  # ≥ 0.1 mm already at 30°
+    assert max(errors) > 5e-3  # millimetres once a joint's rotation passes 180°
+    # and the relative form does not drift at all
+    g = _rigid(Rotation.from_euler("y", 190.0, degrees=True).as_matrix(), [0.1, 0.2, 0.0])
+    assert_allclose(
+        skin(hand, g @ m, "cga"), skin(hand, m, "cga") @ g[:3, :3].T + g[:3, 3], atol=1e-9
+    )
+
+
+@pytest.mark.parametrize("method", ["cga", "dqs", "lbs", "rigid"])
+def test_bind_pose_gives_the_rest_skin(method):
+    hand = default_hand("left")
+    out = skin(hand, joint_motions(hand, hand.bind), method)
+    assert_allclose(out, hand.vertices, atol=1e-12)
+
+
+def test_motors_and_matrices_give_the_same_skin():
+    import cga
+
+    hand = default_hand("right")
+    m = joint_motions(hand, angles_to_poses(hand, load_preset("fist")["angles"]))
+    for method in ("cga", "dqs", "lbs"):
+        assert_allclose(
+            skin(hand, cga.matrix4_to_motor(m), method), skin(hand, m, method), atol=1e-12
+        )
+
+
+def test_gltf_asset_moves_rigidly_with_its_joints(data_dir, rng):
+    hand = load_hand_file(data_dir / "webxr-generic-hand" / "right.glb", handedness="right")
+    g = _random_rigid(rng)
+    for method in ("cga", "dqs", "lbs"):
+        out = skin(hand, joint_motions(hand, g @ hand.bind), method)
+        assert_allclose(out, hand.vertices @ g[:3, :3].T + g[:3, 3], atol=1e-9)
+
+
+def test_dqs_agrees_with_libigl(finger, rng):
+    igl = pytest.importorskip("igl")
+    if not hasattr(igl, "dqs"):
+        pytest.fail("libigl without igl.dqs: the test extra pins libigl<2.6")
+    checked = 0
+    while checked < 5:
+        m = _finger_motions(rng)
+        q = Rotation.from_matrix(m[:, :3, :3]).as_quat()  # x, y, z, w
+        q[q[:, 3] < 0] *= -1
+        if min(q[0] @ q[1], q[1] @ q[2], q[0] @ q[2]) <= 0:
+            continue  # libigl does not align per vertex: only aligned sets compare
+        checked += 1
+        dense = np.zeros((len(finger.vertices), NUM_JOINTS))
+        np.put_along_axis(dense, finger.weight_joints, finger.weights, axis=1)
+        ref = igl.dqs(finger.vertices, dense, q, np.ascontiguousarray(m[:, :3, 3]))
+        assert_allclose(skin(finger, m, "dqs"), ref, atol=1e-10)
+
+
+def test_bad_input_is_refused():
+    hand = default_hand("right")
+    with pytest.raises(InvalidInput, match="skinning"):
+        skin(hand, np.tile(np.eye(4), (NUM_JOINTS, 1, 1)), "quaternion")
+    with pytest.raises(InvalidInput, match=r"\(25, 4, 4\) or \(25, 32\)"):
+        skin(hand, np.eye(4), "lbs")
+    with pytest.raises(InvalidInput, match=r"\(25, 4, 4\)"):
+        joint_motions(hand, np.eye(4))
