@@ -1,8 +1,34 @@
 """Collision detection between the hand and the objects.
 
-Broad phase: layered bounding spheres (:mod:`service.collision.spheres`).
+* Broad phase: layered bounding spheres (:mod:`service.collision.spheres`); the hand's
+  tree is refit every frame (:class:`HandCollider`).
+* Narrow phase: triangle–triangle by CGA sign tests (:mod:`service.collision.narrowphase`).
+* Distances and inside tests: :mod:`service.collision.distance`.
+* Contacts per hand segment with point, object normal and depth:
+  :func:`collide` (:mod:`service.collision.contacts`).
 """
 
+from service.collision.contacts import (
+    DEFAULT_MARGIN,
+    CollisionResult,
+    Contact,
+    NearSegment,
+    collide,
+)
+from service.collision.distance import (
+    SignedDistances,
+    closest_points_on_triangles,
+    nearest_surface_points,
+    signed_distances,
+    surface_tables,
+)
+from service.collision.hand import DEFAULT_HAND_LEAF_SIZE, HandCollider
+from service.collision.narrowphase import (
+    TrianglePairIntersections,
+    edge_crossings,
+    intersect_triangle_pairs,
+    triangles_intersect,
+)
 from service.collision.spheres import (
     SphereLevel,
     SphereTree,
@@ -15,12 +41,28 @@ from service.collision.spheres import (
 )
 
 __all__ = [
+    "DEFAULT_HAND_LEAF_SIZE",
+    "DEFAULT_MARGIN",
+    "CollisionResult",
+    "Contact",
+    "HandCollider",
+    "NearSegment",
+    "SignedDistances",
     "SphereLevel",
     "SphereTree",
     "SphereTreeRefitter",
+    "TrianglePairIntersections",
     "build_sphere_tree",
     "candidate_triangle_pairs",
+    "closest_points_on_triangles",
+    "collide",
+    "edge_crossings",
+    "intersect_triangle_pairs",
+    "nearest_surface_points",
     "overlapping_leaf_pairs",
     "refit_sphere_tree",
+    "signed_distances",
     "spheres_overlap",
+    "surface_tables",
+    "triangles_intersect",
 ]

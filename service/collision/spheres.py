@@ -219,8 +219,7 @@ def _check_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray]:
     faces = faces.astype(np.int64, copy=False)
     if faces.min() < 0 or faces.max() >= vertices.shape[0]:
         raise InvalidInput(
-            f"expected face indices in 0..{vertices.shape[0] - 1}, "
-            f"got {faces.min()}..{faces.max()}"
+            f"expected face indices in 0..{vertices.shape[0] - 1}, got {faces.min()}..{faces.max()}"
         )
     if not np.isfinite(vertices).all():
         raise InvalidInput("expected finite `vertices`, got NaN or infinity")
@@ -271,8 +270,7 @@ class SphereTreeRefitter:
         vertices = np.asarray(vertices, dtype=np.float64)
         if vertices.shape != (tree.n_vertices, 3):
             raise InvalidInput(
-                f"expected `vertices` to have shape ({tree.n_vertices}, 3), "
-                f"got {vertices.shape}"
+                f"expected `vertices` to have shape ({tree.n_vertices}, 3), got {vertices.shape}"
             )
         self._vt[...] = vertices.T
         self._fit()
@@ -331,8 +329,9 @@ def _with_spheres(tree: SphereTree, centers: np.ndarray, radii: np.ndarray) -> S
     _frozen(radii)
     ls = tree.level_start
     levels = tuple(
-        SphereLevel(centers[ls[i] : ls[i + 1]], radii[ls[i] : ls[i + 1]],
-                    old.child_start, old.child_count)
+        SphereLevel(
+            centers[ls[i] : ls[i + 1]], radii[ls[i] : ls[i + 1]], old.child_start, old.child_count
+        )
         for i, old in enumerate(tree.levels)
     )
     return dataclasses.replace(tree, levels=levels, centers=centers, radii=radii)
@@ -361,8 +360,12 @@ def build_sphere_tree(vertices, faces, *, leaf_size: int = 4, branching: int = 8
     vertices, faces = _check_mesh(vertices, faces)
     if isinstance(leaf_size, bool) or not isinstance(leaf_size, int | np.integer) or leaf_size < 2:
         raise InvalidInput(f"expected `leaf_size` to be an integer >= 2, got {leaf_size!r}")
-    if (isinstance(branching, bool) or not isinstance(branching, int | np.integer)
-            or not 2 <= branching <= 64 or branching & (branching - 1)):
+    if (
+        isinstance(branching, bool)
+        or not isinstance(branching, int | np.integer)
+        or not 2 <= branching <= 64
+        or branching & (branching - 1)
+    ):
         raise InvalidInput(
             f"expected `branching` to be a power of two from 2 to 64, got {branching!r}"
         )
@@ -455,9 +458,11 @@ def _rigid(transform) -> tuple[np.ndarray, np.ndarray]:
     if not np.isfinite(matrix).all():
         raise InvalidInput("expected a finite `transform_b_to_a`, got NaN or infinity")
     rotation = matrix[:3, :3]
-    if (np.abs(matrix[3] - [0.0, 0.0, 0.0, 1.0]).max() > _RIGID_ATOL
-            or np.abs(rotation.T @ rotation - np.eye(3)).max() > _RIGID_ATOL
-            or np.linalg.det(rotation) <= 0.0):
+    if (
+        np.abs(matrix[3] - [0.0, 0.0, 0.0, 1.0]).max() > _RIGID_ATOL
+        or np.abs(rotation.T @ rotation - np.eye(3)).max() > _RIGID_ATOL
+        or np.linalg.det(rotation) <= 0.0
+    ):
         raise InvalidInput(
             "expected `transform_b_to_a` to be rigid (rotation and translation, "
             "last row [0, 0, 0, 1])"
@@ -484,8 +489,9 @@ def spheres_overlap(centers_a, radii_a, centers_b, radii_b, margin: float = 0.0)
     return np.einsum("...i,...i->...", diff, diff) <= reach * reach
 
 
-def _children(parent: np.ndarray, start: np.ndarray, count: np.ndarray,
-              other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _children(
+    parent: np.ndarray, start: np.ndarray, count: np.ndarray, other: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Each parent's children, paired with the parent's partner, ((n,), (n,)) int64."""
     counts = np.take(count, parent)
     offsets = np.cumsum(counts)
@@ -494,8 +500,9 @@ def _children(parent: np.ndarray, start: np.ndarray, count: np.ndarray,
     return np.repeat(np.take(start, parent), counts) + rank, np.repeat(other, counts)
 
 
-def overlapping_leaf_pairs(tree_a: SphereTree, tree_b: SphereTree, transform_b_to_a=None,
-                           margin: float = 0.0) -> np.ndarray:
+def overlapping_leaf_pairs(
+    tree_a: SphereTree, tree_b: SphereTree, transform_b_to_a=None, margin: float = 0.0
+) -> np.ndarray:
     """Pairs of leaves whose spheres overlap (or are within ``margin``).
 
     Parameters
@@ -555,8 +562,14 @@ def overlapping_leaf_pairs(tree_a: SphereTree, tree_b: SphereTree, transform_b_t
     return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
 
-def candidate_triangle_pairs(tree_a: SphereTree, tree_b: SphereTree, transform_b_to_a=None,
-                             margin: float = 0.0, *, leaf_pairs=None) -> np.ndarray:
+def candidate_triangle_pairs(
+    tree_a: SphereTree,
+    tree_b: SphereTree,
+    transform_b_to_a=None,
+    margin: float = 0.0,
+    *,
+    leaf_pairs=None,
+) -> np.ndarray:
     """Triangle pairs of the overlapping leaves: a superset of the intersecting pairs.
 
     Parameters

@@ -89,8 +89,9 @@ def _brute_spheres(tree: SphereTree, vertices, faces):
             radii[node] = np.linalg.norm(pts - centers[node], axis=1).max()
     for node, tris in enumerate(_node_triangles(tree)[:first_leaf]):
         leaves = np.unique(leaf_of[tris])  # around every leaf sphere below
-        radii[node] = (np.linalg.norm(centers[leaves] - centers[node], axis=1)
-                       + radii[leaves]).max()
+        radii[node] = (
+            np.linalg.norm(centers[leaves] - centers[node], axis=1) + radii[leaves]
+        ).max()
     return centers, radii
 
 
@@ -117,7 +118,7 @@ def test_every_triangle_in_exactly_one_leaf(name, leaf_size, branching):
     assert tree.leaf_tri_count.max() <= leaf_size
     # shape: one root, all leaves on the last level, CSR children contiguous per level
     assert tree.levels[0].radii.shape == (1,)
-    assert (tree.child_count[int(tree.level_start[-2]):] == 0).all()
+    assert (tree.child_count[int(tree.level_start[-2]) :] == 0).all()
     for level in tree.levels[1:-1]:
         assert (level.child_count == branching).all()
     for level, below in zip(tree.levels[:-1], tree.levels[1:], strict=True):
@@ -167,8 +168,9 @@ def test_refitter_reuses_buffers_but_returns_independent_trees():
     assert_array_equal(first.centers, saved[1])
     assert not np.array_equal(first.radii, second.radii)
     assert_array_equal(refit_sphere_tree(tree, first_pos).radii, first.radii)
-    for level, lo, hi in zip(second.levels, second.level_start[:-1], second.level_start[1:],
-                             strict=True):
+    for level, lo, hi in zip(
+        second.levels, second.level_start[:-1], second.level_start[1:], strict=True
+    ):
         assert_array_equal(level.centers, second.centers[lo:hi])
 
 
@@ -244,16 +246,21 @@ def _random_pose(rng, offset):
 def _brute_leaf_pairs(ta: SphereTree, tb: SphereTree, pose, margin=0.0):
     la, lb = ta.levels[-1], tb.levels[-1]
     cb = lb.centers @ pose[:3, :3].T + pose[:3, 3]
-    hit = spheres_overlap(la.centers[:, None, :], la.radii[:, None], cb[None, :, :],
-                          lb.radii[None, :], margin)
+    hit = spheres_overlap(
+        la.centers[:, None, :], la.radii[:, None], cb[None, :, :], lb.radii[None, :], margin
+    )
     return np.argwhere(hit)
 
 
 PAIRS = {
-    "icospheres": (trimesh.creation.icosphere(subdivisions=2),
-                   trimesh.creation.icosphere(subdivisions=2, radius=0.7)),
-    "box-torus": (trimesh.creation.box(extents=[1.5, 1.0, 0.4]),
-                  trimesh.creation.torus(major_radius=0.8, minor_radius=0.25)),
+    "icospheres": (
+        trimesh.creation.icosphere(subdivisions=2),
+        trimesh.creation.icosphere(subdivisions=2, radius=0.7),
+    ),
+    "box-torus": (
+        trimesh.creation.box(extents=[1.5, 1.0, 0.4]),
+        trimesh.creation.torus(major_radius=0.8, minor_radius=0.25),
+    ),
 }
 
 
@@ -287,8 +294,12 @@ def test_candidates_expand_leaf_pairs_into_all_their_triangle_pairs():
     tb = build_sphere_tree(mesh_b.vertices, mesh_b.faces)
     pose = _random_pose(np.random.default_rng(2), [0.9, 0.3, 0.0])
     leaves = overlapping_leaf_pairs(ta, tb, pose)
-    expected = {(int(i), int(j)) for la, lb in leaves
-                for i in ta.leaf_triangles(la) for j in tb.leaf_triangles(lb)}
+    expected = {
+        (int(i), int(j))
+        for la, lb in leaves
+        for i in ta.leaf_triangles(la)
+        for j in tb.leaf_triangles(lb)
+    }
     got = candidate_triangle_pairs(ta, tb, pose)
     assert got.dtype == np.int64 and got.shape[1] == 2
     assert set(map(tuple, got.tolist())) == expected
@@ -300,8 +311,7 @@ def test_apart_roots_give_no_pairs():
     tb = build_sphere_tree(mesh_b.vertices, mesh_b.faces)
     pose = np.eye(4)
     pose[:3, 3] = [3.0, 0.0, 0.0]
-    assert not spheres_overlap(ta.centers[0], ta.radii[0],
-                               tb.centers[0] + pose[:3, 3], tb.radii[0])
+    assert not spheres_overlap(ta.centers[0], ta.radii[0], tb.centers[0] + pose[:3, 3], tb.radii[0])
     assert overlapping_leaf_pairs(ta, tb, pose).shape == (0, 2)
     empty = candidate_triangle_pairs(ta, tb, pose)
     assert empty.shape == (0, 2) and empty.dtype == np.int64
@@ -315,8 +325,11 @@ def test_margin_inflates_spheres():
     pose = np.eye(4)
     pose[:3, 3] = [2.6, 0.0, 0.0]
     moved = leaves.centers + pose[:3, 3]
-    gaps = (np.linalg.norm(leaves.centers[:, None] - moved[None], axis=2)
-            - leaves.radii[:, None] - leaves.radii[None, :])
+    gaps = (
+        np.linalg.norm(leaves.centers[:, None] - moved[None], axis=2)
+        - leaves.radii[:, None]
+        - leaves.radii[None, :]
+    )
     gap = gaps.min()
     assert gap > 0.01
     assert overlapping_leaf_pairs(tree, tree, pose).shape == (0, 2)
@@ -333,8 +346,9 @@ def test_margin_inflates_spheres():
 def test_identity_transform_is_the_default_and_rigid_transforms_are_required():
     sphere = trimesh.creation.icosphere(subdivisions=1)
     tree = build_sphere_tree(sphere.vertices, sphere.faces)
-    assert_array_equal(overlapping_leaf_pairs(tree, tree),
-                       overlapping_leaf_pairs(tree, tree, np.eye(4)))
+    assert_array_equal(
+        overlapping_leaf_pairs(tree, tree), overlapping_leaf_pairs(tree, tree, np.eye(4))
+    )
     with pytest.raises(InvalidInput, match="rigid"):
         overlapping_leaf_pairs(tree, tree, np.diag([2.0, 2.0, 2.0, 1.0]))
     with pytest.raises(InvalidInput, match="rigid"):
