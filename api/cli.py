@@ -10,21 +10,41 @@ __all__ = ["main"]
 
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
+    from pydantic import ValidationError
 
     from api.main import create_app
-    from api.settings import Settings
+    from api.settings import Settings, describe_error
+    from api.stores import SqliteStore, StoreError
 
-    settings = Settings()
-    host = args.host or settings.host
-    port = args.port or settings.port
-    uvicorn.run(create_app(settings), host=host, port=port, access_log=False, workers=1)
+    overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
+    try:
+        settings = Settings(**overrides)
+    except ValidationError as exc:
+        print(describe_error(exc), file=sys.stderr)
+        return 2
+    try:  # fail here, with one clear line, rather than in uvicorn's lifespan
+        SqliteStore(settings.database_path).close()
+    except StoreError as exc:
+        print(f"cgahand: {exc}", file=sys.stderr)
+        return 1
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        workers=1,
+        log_level=settings.log_level,
+        access_log=False,
+        proxy_headers=True,
+        ws_max_size=settings.max_ws_message_bytes,
+        timeout_graceful_shutdown=10,
+    )
     return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="cgahand", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    serve = sub.add_parser("serve", help="run the HTTP service")
+    serve = sub.add_parser("serve", help="run the HTTP service (settings: CGAHAND_* variables)")
     serve.add_argument("--host", default=None, help="bind address (default CGAHAND_HOST)")
     serve.add_argument("--port", type=int, default=None, help="port (default CGAHAND_PORT)")
     serve.set_defaults(func=_serve)

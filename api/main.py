@@ -1,22 +1,189 @@
-"""The FastAPI application: ``create_app(settings)``."""
+"""The FastAPI application: ``create_app(settings)``.
+
+``app.state`` holds, once the lifespan has started:
+
+``settings``
+    :class:`api.settings.Settings`.
+``store``
+    :class:`api.stores.SqliteStore` (``settings.database_path``).
+``objects``
+    :class:`api.stores.ObjectCatalog`: demo objects + uploads, preprocessed.
+``hands``
+    :class:`api.stores.HandCatalog`: built-in hands + uploads.
+``metrics``
+    :class:`api.metrics.Metrics` (register more with ``metrics.gauge`` / ``metrics.add``).
+
+Routers never touch ``app.state`` directly: they use the dependencies of
+:mod:`api.deps`.
+"""
 
 from __future__ import annotations
 
-from fastapi import FastAPI
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
 
+from fastapi import APIRouter, Depends, FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
+from pydantic.json_schema import models_json_schema
+from starlette.concurrency import run_in_threadpool
+
+from api.metrics import Metrics, MetricsMiddleware
+from api.middleware import BodySizeLimitMiddleware
+from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
+from api.routers import V1_ROUTERS, health
+from api.schemas.objects import ObjectCreate
+from api.security import ApiKeyMiddleware, require_api_key
 from api.settings import Settings
+from api.stores import HandCatalog, ObjectCatalog, SqliteStore
 
-__all__ = ["create_app"]
+__all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app"]
+
+VERSION = "0.1.0"
+API_PREFIX = "/v1"
+#: Request models referenced from ``openapi_extra`` (bodies parsed by hand) that
+#: must appear in the document's components.
+OPENAPI_EXTRA_MODELS: list[type] = [ObjectCreate]
+
+log = logging.getLogger("cgahand.api")
+
+_DESCRIPTION = """\
+Decides, frame by frame, whether a tracked virtual hand grasps, pinches or holds an
+object (conformal geometric algebra). Units: metres; WebXR conventions (right-handed,
+Y up, quaternions `[x, y, z, w]`).
+
+Errors are `application/problem+json` (RFC 9457). When `CGAHAND_API_KEY` is set,
+`/v1` needs `X-API-Key: <key>` or `Authorization: Bearer <key>`.
+"""
+
+
+def _load(app: FastAPI) -> None:
+    settings: Settings = app.state.settings
+    store = SqliteStore(settings.database_path)
+    app.state.store = store
+    app.state.objects = ObjectCatalog(store, settings.max_triangles)
+    app.state.hands = HandCatalog(store)
+    app.state.hands.load()
+    app.state.objects.load()
+    log.info(
+        "cgahand ready: %d objects, %d hands, store %s",
+        len(app.state.objects),
+        len(app.state.hands),
+        settings.database_path,
+    )
+
+
+@asynccontextmanager
+async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
+    await run_in_threadpool(_load, app)
+    try:
+        yield
+    finally:
+        store = getattr(app.state, "store", None)
+        if store is not None:
+            store.close()
+
+
+def _count(app: FastAPI, name: str) -> float:
+    value = getattr(app.state, name, None)
+    return float(len(value)) if value is not None else 0.0
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """FastAPI's document, with problem replies as problem+json and extra models added."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    doc = get_openapi(
+        title=app.title,
+        version=app.version,
+        description=app.description,
+        routes=app.routes,
+        tags=app.openapi_tags,
+    )
+    schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+    _, defs = models_json_schema(
+        [(m, "validation") for m in OPENAPI_EXTRA_MODELS],
+        ref_template="#/components/schemas/{model}",
+    )
+    for name, schema in defs.get("$defs", {}).items():
+        schemas.setdefault(name, schema)
+    problem = {"$ref": "#/components/schemas/Problem"}
+    for path in doc.get("paths", {}).values():
+        for operation in path.values():
+            for code, reply in operation.get("responses", {}).items():
+                content = reply.get("content", {})
+                if code[:1] in "45" and "application/json" in content:
+                    media = content.pop("application/json")
+                    if "HTTPValidationError" in str(media.get("schema", {}).get("$ref", "")):
+                        media = {"schema": problem}  # FastAPI's default 422
+                        reply["description"] = "Invalid input; `errors` lists each failure."
+                    content[PROBLEM_MEDIA_TYPE] = media
+    for name in ("HTTPValidationError", "ValidationError"):
+        schemas.pop(name, None)
+    app.openapi_schema = doc
+    return doc
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the application for the given settings (read from the environment if None)."""
+    """Build the application for the given settings (read from the environment if None).
+
+    Nothing is opened here: the store is opened and the catalogs are loaded by the
+    lifespan (uvicorn's startup, or entering ``TestClient(app)``).
+    """
     settings = settings or Settings()
-    app = FastAPI(title="cgahand", version="0.1.0")
+    app = FastAPI(
+        title="cgahand",
+        version=VERSION,
+        description=_DESCRIPTION,
+        lifespan=_lifespan,
+        openapi_tags=[{"name": "objects"}, {"name": "hands"}, {"name": "health"}],
+    )
     app.state.settings = settings
+    metrics = Metrics()
+    app.state.metrics = metrics
+    metrics.gauge(
+        "cgahand_objects",
+        "Objects in the catalog (demo objects included).",
+        lambda: _count(app, "objects"),
+    )
+    metrics.gauge(
+        "cgahand_hands",
+        "Hand models in the catalog (built-ins included).",
+        lambda: _count(app, "hands"),
+    )
+    metrics.gauge("cgahand_sessions", "Live sessions.", lambda: _count(app, "sessions"))
 
-    @app.get("/healthz")
-    def healthz() -> dict[str, str]:
-        return {"status": "ok"}
+    install_problem_handlers(app)
+    app.include_router(health.router)
+    v1 = APIRouter(prefix=API_PREFIX, dependencies=[Depends(require_api_key)])
+    for router in V1_ROUTERS:
+        v1.include_router(router)
+    app.include_router(v1)
 
+    if settings.cors_origin_list:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origin_list,
+            allow_methods=["*"],
+            allow_headers=["*"],
+            expose_headers=["Location"],
+        )
+    if settings.api_key is not None:
+        app.add_middleware(
+            ApiKeyMiddleware, api_key=settings.api_key.get_secret_value(), prefix=API_PREFIX
+        )
+    app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(
+        MetricsMiddleware,
+        metrics=metrics,
+        templates=lambda: [
+            *app.openapi().get("paths", {}),
+            app.openapi_url,
+            app.docs_url,
+            app.redoc_url,
+        ],
+    )
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app

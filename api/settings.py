@@ -1,24 +1,112 @@
-"""Service settings from ``CGAHAND_*`` environment variables, validated at start."""
+"""Service settings from ``CGAHAND_*`` environment variables, validated at start.
+
+Every setting has a default, so ``cgahand serve`` runs with none set. A bad value
+stops the service before it binds its port, with a message naming the variable
+(``cgahand serve`` prints :func:`describe_error` of the validation error).
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import Field, SecretStr, ValidationError, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-__all__ = ["Settings"]
+__all__ = ["Settings", "describe_error"]
+
+MiB = 1024 * 1024
 
 
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="CGAHAND_", extra="forbid")
+    """What the service is configured with (environment variable ``CGAHAND_<NAME>``).
 
-    host: str = "127.0.0.1"
+    Attributes
+    ----------
+    host, port : str, int
+        Bind address of ``cgahand serve`` (``0.0.0.0`` in the container image).
+    data_dir : Path
+        Directory of the SQLite store (``cgahand.sqlite3``); created if missing.
+    max_body_bytes : int
+        Largest accepted HTTP request body (default 16 MiB); larger ones get a 413
+        before they are read.
+    max_triangles : int
+        Largest accepted object mesh, triangles (default 500,000).
+    max_replay_frames : int
+        Longest accepted replay sequence, frames.
+    session_ttl_s : float
+        Idle time after which a session is dropped, seconds.
+    max_sessions : int
+        Most live sessions at once.
+    api_key : SecretStr or None
+        Unset (or blank): no authentication. Set: every ``/v1`` request needs it, as
+        ``X-API-Key: <key>`` or ``Authorization: Bearer <key>``.
+    max_ws_message_bytes : int
+        Largest accepted WebSocket message (passed to uvicorn as ``ws_max_size``).
+    cors_origins : str
+        Comma-separated origins allowed to call the API from a browser (a WebXR page),
+        ``*`` for any; empty (default) sends no CORS headers.
+    log_level : str
+        ``critical``, ``error``, ``warning``, ``info`` or ``debug``.
+    """
+
+    model_config = SettingsConfigDict(
+        env_prefix="CGAHAND_", extra="forbid", validate_default=True, hide_input_in_errors=True
+    )
+
+    host: str = Field("127.0.0.1", min_length=1)
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Path("data")
-    max_body_bytes: int = Field(16 * 1024 * 1024, ge=1024)
-    max_triangles: int = Field(500_000, ge=1)
+    max_body_bytes: int = Field(16 * MiB, ge=1024, le=1024 * MiB)
+    max_triangles: int = Field(500_000, ge=1, le=50_000_000)
     max_replay_frames: int = Field(100_000, ge=1)
-    session_ttl_s: float = Field(600.0, gt=0)
+    session_ttl_s: float = Field(600.0, gt=0, allow_inf_nan=False)
     max_sessions: int = Field(1000, ge=1)
-    api_key: str | None = None
+    api_key: SecretStr | None = None
+    max_ws_message_bytes: int = Field(1 * MiB, ge=1024, le=1024 * MiB)
+    cors_origins: str = ""
+    log_level: str = "info"
+
+    @field_validator("api_key", mode="before")
+    @classmethod
+    def _blank_key_is_unset(cls, value: object) -> object:
+        if isinstance(value, str) and not value.strip():
+            return None
+        return value
+
+    @field_validator("api_key")
+    @classmethod
+    def _key_has_no_blanks(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None:
+            secret = value.get_secret_value()
+            if secret != secret.strip() or any(ch.isspace() for ch in secret):
+                raise ValueError("the API key must not contain whitespace")
+        return value
+
+    @field_validator("log_level")
+    @classmethod
+    def _known_level(cls, value: str) -> str:
+        value = value.strip().lower()
+        if value not in ("critical", "error", "warning", "info", "debug"):
+            raise ValueError(
+                f"expected one of critical, error, warning, info, debug, got {value!r}"
+            )
+        return value
+
+    @property
+    def database_path(self) -> Path:
+        """The SQLite file, ``data_dir / "cgahand.sqlite3"``."""
+        return self.data_dir / "cgahand.sqlite3"
+
+    @property
+    def cors_origin_list(self) -> list[str]:
+        """``cors_origins`` split at commas, blanks removed."""
+        return [o.strip() for o in self.cors_origins.split(",") if o.strip()]
+
+
+def describe_error(error: ValidationError) -> str:
+    """A one-line-per-problem message for a settings validation error."""
+    lines = ["invalid cgahand settings:"]
+    for item in error.errors(include_url=False, include_input=False):
+        field = ".".join(str(part) for part in item["loc"])
+        lines.append(f"  CGAHAND_{field.upper()}: {item['msg']}")
+    return "\n".join(lines)

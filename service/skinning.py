@@ -39,6 +39,7 @@ import cga
 from service.errors import InvalidInput
 from service.hand.joints import NUM_JOINTS
 from service.hand.model import HandModel
+from service.hand.transforms import invert_rigid
 
 __all__ = ["METHODS", "Skinner", "joint_motions", "skin", "skinner_for"]
 
@@ -58,13 +59,7 @@ def joint_motions(model: HandModel, poses: np.ndarray) -> np.ndarray:
     poses = np.asarray(poses, dtype=np.float64)
     if poses.shape != (NUM_JOINTS, 4, 4):
         raise InvalidInput(f"expected joint poses of shape (25, 4, 4), got {poses.shape}")
-    bind = model.bind
-    inv = np.zeros_like(bind)
-    rt = np.swapaxes(bind[:, :3, :3], 1, 2)
-    inv[:, :3, :3] = rt
-    inv[:, :3, 3] = -np.einsum("jab,jb->ja", rt, bind[:, :3, 3])
-    inv[:, 3, 3] = 1.0
-    return poses @ inv
+    return poses @ invert_rigid(model.bind)
 
 
 def _as_matrices(motions: np.ndarray) -> np.ndarray:

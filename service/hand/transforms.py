@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+import cga
+
 __all__ = [
     "axis_angle_matrix",
     "invert_rigid",
@@ -22,72 +24,35 @@ __all__ = [
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices of unit quaternions.
+    """Rotation matrices of quaternions (normalised here; a zero quaternion gives NaN).
 
     Parameters
     ----------
     q : (..., 4) float64
-        Quaternions ``[x, y, z, w]``; normalised here (a zero quaternion gives NaN).
+        Quaternions ``[x, y, z, w]``.
 
     Returns
     -------
     (..., 3, 3) float64
     """
     q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    r = np.stack(
-        [
-            1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy),
-        ],
-        axis=-1,
-    )  # fmt: skip
-    return r.reshape((*q.shape[:-1], 3, 3))
+    return cga.quaternion_to_matrix(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
-    """Unit quaternions of rotation matrices (Shepperd's method, robust at 180 deg).
+    """Unit quaternions ``[x, y, z, w]`` with ``w >= 0`` of rotation matrices.
 
     Parameters
     ----------
     m : (..., 3, 3) or (..., 4, 4) float64
-        Rotation matrices (the upper-left 3x3 block of a 4x4 is used).
+        Rotation matrices (the upper-left 3x3 block of a 4x4 is used); checked.
 
     Returns
     -------
     (..., 4) float64
-        ``[x, y, z, w]`` with ``w >= 0``.
     """
-    m = np.asarray(m, dtype=np.float64)[..., :3, :3]
-    shape = m.shape[:-2]
-    m = m.reshape(-1, 3, 3)
-    tr = np.trace(m, axis1=1, axis2=2)
-    diag = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2], tr], axis=1)
-    pick = np.argmax(diag, axis=1)
-    q = np.empty((m.shape[0], 4))
-    # pick == 3: w is the largest component
-    s = pick == 3
-    t = np.sqrt(np.maximum(1.0 + tr[s], 0.0)) * 2.0
-    q[s, 3] = 0.25 * t
-    q[s, 0] = (m[s, 2, 1] - m[s, 1, 2]) / t
-    q[s, 1] = (m[s, 0, 2] - m[s, 2, 0]) / t
-    q[s, 2] = (m[s, 1, 0] - m[s, 0, 1]) / t
-    for i in range(3):
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = pick == i
-        t = np.sqrt(np.maximum(1.0 + m[s, i, i] - m[s, j, j] - m[s, k, k], 0.0)) * 2.0
-        q[s, i] = 0.25 * t
-        q[s, j] = (m[s, j, i] + m[s, i, j]) / t
-        q[s, k] = (m[s, k, i] + m[s, i, k]) / t
-        q[s, 3] = (m[s, k, j] - m[s, j, k]) / t
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    q[q[:, 3] < 0] *= -1.0
-    return q.reshape((*shape, 4))
+    q = cga.matrix_to_quaternion(np.asarray(m, dtype=np.float64)[..., :3, :3])
+    return np.where(q[..., 3:] < 0, -q, q)
 
 
 def pose_matrix(position: np.ndarray, orientation: np.ndarray) -> np.ndarray:

@@ -1,0 +1,27 @@
+"""FastAPI dependencies giving routers what ``create_app`` put on ``app.state``."""
+
+from __future__ import annotations
+
+from starlette.requests import HTTPConnection
+
+from api.metrics import Metrics
+from api.settings import Settings
+from api.stores import HandCatalog, ObjectCatalog
+
+__all__ = ["get_hands", "get_metrics", "get_objects", "get_settings"]
+
+
+def get_settings(conn: HTTPConnection) -> Settings:
+    return conn.app.state.settings
+
+
+def get_objects(conn: HTTPConnection) -> ObjectCatalog:
+    return conn.app.state.objects
+
+
+def get_hands(conn: HTTPConnection) -> HandCatalog:
+    return conn.app.state.hands
+
+
+def get_metrics(conn: HTTPConnection) -> Metrics:
+    return conn.app.state.metrics

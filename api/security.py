@@ -1,0 +1,111 @@
+"""The optional API key (``CGAHAND_API_KEY``) guarding ``/v1``.
+
+HTTP requests present it as ``X-API-Key: <key>`` or ``Authorization: Bearer <key>``.
+A browser cannot set headers on a WebSocket, so WebSocket connections may also pass it
+as the ``api_key`` query parameter; a refused WebSocket is closed with code 1008
+(policy violation) before it is accepted.
+"""
+
+from __future__ import annotations
+
+import hmac
+from typing import Annotated
+
+from fastapi import Security
+from fastapi.security import APIKeyHeader, HTTPAuthorizationCredentials, HTTPBearer
+from starlette.exceptions import WebSocketException
+from starlette.requests import HTTPConnection
+from starlette.status import WS_1008_POLICY_VIOLATION
+from starlette.types import ASGIApp, Receive, Scope, Send
+
+from api.problems import ApiProblem, problem_response
+
+__all__ = ["ApiKeyMiddleware", "require_api_key"]
+
+_header = APIKeyHeader(
+    name="X-API-Key", auto_error=False, description="the API key (when CGAHAND_API_KEY is set)"
+)
+_bearer = HTTPBearer(auto_error=False, description="the API key as a bearer token")
+
+
+def _presented(conn: HTTPConnection) -> str | None:
+    key = conn.headers.get("x-api-key")
+    if key:
+        return key
+    scheme, _, token = conn.headers.get("authorization", "").partition(" ")
+    if scheme.lower() == "bearer" and token.strip():
+        return token.strip()
+    if conn.scope["type"] == "websocket":
+        return conn.query_params.get("api_key")
+    return None
+
+
+def _refusal(conn: HTTPConnection, expected: bytes) -> str | None:
+    presented = _presented(conn)
+    if presented is not None and hmac.compare_digest(presented.encode(), expected):
+        return None
+    return "missing API key" if presented is None else "wrong API key"
+
+
+_HINT = "send it as `X-API-Key: <key>` or `Authorization: Bearer <key>`"
+_CHALLENGE = {"WWW-Authenticate": 'Bearer realm="cgahand"'}
+
+
+class ApiKeyMiddleware:
+    """Refuse requests under ``prefix`` without the key, before any body is read.
+
+    (The :func:`require_api_key` dependency checks again and documents the schemes;
+    this middleware makes sure an unauthenticated upload is never parsed.)
+    """
+
+    def __init__(self, app: ASGIApp, api_key: str, prefix: str = "/v1") -> None:
+        self.app, self.expected, self.prefix = app, api_key.encode(), prefix
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        path = scope.get("path", "")
+        if scope["type"] in ("http", "websocket") and (
+            path == self.prefix or path.startswith(self.prefix + "/")
+        ):
+            reason = _refusal(HTTPConnection(scope), self.expected)
+            if reason is not None:
+                if scope["type"] == "websocket":
+                    await send(
+                        {
+                            "type": "websocket.close",
+                            "code": WS_1008_POLICY_VIOLATION,
+                            "reason": reason,
+                        }
+                    )
+                    return
+                response = problem_response(
+                    401,
+                    f"{reason}: {_HINT}",
+                    slug="unauthorized",
+                    instance=path,
+                    headers=_CHALLENGE,
+                )
+                await response(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def require_api_key(
+    conn: HTTPConnection,
+    _key: Annotated[str | None, Security(_header)] = None,
+    _token: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)] = None,
+) -> None:
+    """Dependency: pass if no key is configured or the right one was presented.
+
+    The two ``Security`` parameters only declare the schemes in OpenAPI (so ``/docs``
+    has an *Authorize* button); the check reads the headers itself so that it works
+    for WebSocket connections too.
+    """
+    settings = conn.app.state.settings
+    if settings.api_key is None:
+        return
+    reason = _refusal(conn, settings.api_key.get_secret_value().encode())
+    if reason is None:
+        return
+    if conn.scope["type"] == "websocket":
+        raise WebSocketException(code=WS_1008_POLICY_VIOLATION, reason=reason)
+    raise ApiProblem(401, f"{reason}: {_HINT}", headers=_CHALLENGE)

@@ -1,0 +1,49 @@
+"""Fixtures for the HTTP API tests: settings on a temporary data directory, clients."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from api_support import HAND_GLB, TestClient, make_settings
+
+from api.main import create_app
+from api.settings import Settings
+
+
+@pytest.fixture
+def settings_factory(tmp_path: Path) -> Callable[..., Settings]:
+    def factory(**overrides) -> Settings:
+        return make_settings(overrides.pop("data_dir", tmp_path / "data"), **overrides)
+
+    return factory
+
+
+@pytest.fixture
+def client_factory(settings_factory) -> Iterator[Callable[..., TestClient]]:
+    """Start apps (lifespan entered) that are shut down at the end of the test."""
+    opened: list[TestClient] = []
+
+    def factory(*, raise_server_exceptions: bool = True, **overrides) -> TestClient:
+        client = TestClient(
+            create_app(settings_factory(**overrides)),
+            raise_server_exceptions=raise_server_exceptions,
+        )
+        client.__enter__()
+        opened.append(client)
+        return client
+
+    yield factory
+    for client in reversed(opened):
+        client.__exit__(None, None, None)
+
+
+@pytest.fixture
+def client(client_factory) -> TestClient:
+    return client_factory()
+
+
+@pytest.fixture(scope="session")
+def hand_glb() -> bytes:
+    return HAND_GLB.read_bytes()

@@ -1,0 +1,200 @@
+"""Every error is RFC 9457 problem+json: 400, 404, 405, 409, 413, 415, 422, 500."""
+
+from __future__ import annotations
+
+import pytest
+from api_support import TestClient, assert_problem
+
+from api.main import create_app
+
+JSON = {"content-type": "application/json"}
+
+
+@pytest.mark.parametrize(
+    "literal",
+    ["NaN", "Infinity", "-Infinity", "1e400", "-1e999"],
+)
+@pytest.mark.parametrize(
+    "template",
+    [
+        '{{"name": "b", "primitive": {{"type": "sphere", "radius": {x}}}}}',
+        '{{"name": "b", "friction": {x}, "primitive": {{"type": "sphere", "radius": 0.1}}}}',
+        '{{"name": "b", "primitive": {{"type": "box", "extents": [0.1, {x}, 0.1]}}}}',
+        '{{"mesh": {{"vertices": [[0, 0, 0], [1, 0, 0], [0, {x}, 0]], "faces": [[0, 1, 2]]}}}}',
+        '{{"mesh": {{"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, {x}]]}}}}',
+        '{{"name": {x}, "primitive": {{"type": "sphere", "radius": 0.1}}}}',
+        '{{"unknown": {x}, "primitive": {{"type": "sphere", "radius": 0.1}}}}',
+    ],
+)
+def test_non_finite_json_literals_are_422(client, template, literal):
+    r = client.post("/v1/objects", content=template.format(x=literal), headers=JSON)
+    body = assert_problem(r, 422)
+    assert body["errors"] and all(isinstance(e["msg"], str) for e in body["errors"])
+
+
+def test_validation_errors_list_loc_and_msg(client):
+    r = client.post(
+        "/v1/objects", json={"name": "b", "primitive": {"type": "sphere", "radius": -1}}
+    )
+    body = assert_problem(r, 422, contains="radius")
+    assert body["type"] == "urn:cgahand:problem:validation-error"
+    assert body["errors"] == [
+        {
+            "loc": ["body", "primitive", "sphere", "radius"],
+            "msg": "Input should be greater than 0",
+            "type": "greater_than",
+        }
+    ]
+
+
+@pytest.mark.parametrize(
+    ("payload", "where"),
+    [
+        ({"name": "b"}, "exactly one"),
+        (
+            {
+                "mesh": {"vertices": [[0, 0, 0]] * 3, "faces": [[0, 1, 2]]},
+                "primitive": {"type": "box", "extents": [1, 1, 1]},
+            },
+            "exactly one",
+        ),
+        ({"primitive": {"type": "cone", "radius": 1}}, "primitive"),
+        ({"primitive": {"type": "box", "extents": [1, 1]}}, "extents"),
+        ({"primitive": {"type": "box", "extents": [1, 1, 1], "radius": 2}}, "radius"),
+        ({"primitive": {"type": "sphere", "radius": 0.1, "subdivisions": 9}}, "subdivisions"),
+        ({"primitive": {"type": "sphere", "radius": "0.1"}}, "radius"),
+        ({"primitive": {"type": "sphere", "radius": True}}, "radius"),
+        ({"mesh": {"vertices": [[0, 0, 0], [1, 0]], "faces": [[0, 1, 1]]}}, "vertices"),
+        ({"mesh": {"vertices": [[0, 0, 0]] * 3, "faces": [[0, 1, 2, 3]]}}, "faces"),
+        ({"mesh": {"vertices": [[0, 0, 0]] * 3, "faces": [[0, 1, -1]]}}, "faces"),
+        ({"mesh": {"vertices": [[0, 0, 0]] * 3, "faces": []}}, "faces"),
+        ({"mesh": {"vertices": [[0, 0, 2e6]] * 3, "faces": [[0, 1, 2]]}}, "vertices"),
+        ({"friction": -0.1, "primitive": {"type": "box", "extents": [1, 1, 1]}}, "friction"),
+        ([1, 2, 3], "body"),
+        ("a string", "body"),
+    ],
+)
+def test_schema_violations_are_422(client, payload, where):
+    assert_problem(client.post("/v1/objects", json=payload), 422, contains=where)
+
+
+def test_engine_rejections_are_422(client):
+    # schema-valid, but the engine refuses: an index past the vertex count, all degenerate
+    for mesh in (
+        {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 7]]},
+        {"vertices": [[0, 0, 0], [1, 0, 0], [2, 0, 0]], "faces": [[0, 1, 2]]},
+    ):
+        body = assert_problem(client.post("/v1/objects", json={"mesh": mesh}), 422)
+        assert body["type"] == "urn:cgahand:problem:invalid-input"
+
+
+@pytest.mark.parametrize("raw", [b'{"name": ', b"{'single': 'quotes'}", b"\xff\xfe", b"  "])
+def test_malformed_json_is_400(client, raw):
+    assert_problem(client.post("/v1/objects", content=raw, headers=JSON), 400)
+
+
+def test_broken_multipart_is_400(client):
+    r = client.post(
+        "/v1/objects", content=b"--x\r\ngarbage", headers={"content-type": "multipart/form-data"}
+    )
+    assert_problem(r, 400)
+
+
+@pytest.mark.parametrize(
+    "media", ["text/plain", "application/x-www-form-urlencoded", "application/xml"]
+)
+def test_unsupported_media_type_is_415(client, media):
+    r = client.post("/v1/objects", content=b"name=x", headers={"content-type": media})
+    assert_problem(r, 415, contains=media)
+
+
+def test_hands_need_multipart_415(client):
+    assert_problem(client.post("/v1/hands", json={"handedness": "left"}), 415)
+
+
+def test_body_too_large_by_content_length_is_413(client_factory):
+    client = client_factory(max_body_bytes=4096)
+    body = b'{"name": "' + b"x" * 5000 + b'"}'
+    r = client.post("/v1/objects", content=body, headers=JSON)
+    assert_problem(r, 413, contains="4096")
+    r = client.post(
+        "/v1/hands", files={"file": ("h.glb", b"\0" * 5000)}, data={"handedness": "left"}
+    )
+    assert_problem(r, 413)
+
+
+def test_body_too_large_when_streamed_is_413(client_factory):
+    client = client_factory(max_body_bytes=4096)
+
+    def chunks():  # no Content-Length: chunked transfer
+        for _ in range(10):
+            yield b"x" * 1000
+
+    r = client.post("/v1/objects", content=chunks(), headers=JSON)
+    assert "content-length" not in r.request.headers
+    assert_problem(r, 413)
+
+
+def test_streamed_multipart_too_large_is_413(client_factory):
+    client = client_factory(max_body_bytes=4096)
+
+    def chunks():
+        yield b'--b\r\nContent-Disposition: form-data; name="handedness"\r\n\r\nleft\r\n'
+        yield b'--b\r\nContent-Disposition: form-data; name="file"; filename="h.glb"\r\n\r\n'
+        for _ in range(10):
+            yield b"\0" * 1000
+        yield b"\r\n--b--\r\n"
+
+    for path in ("/v1/hands", "/v1/objects"):
+        r = client.post(
+            path, content=chunks(), headers={"content-type": "multipart/form-data; boundary=b"}
+        )
+        assert_problem(r, 413)
+
+
+def test_body_under_limit_passes(client_factory):
+    client = client_factory(max_body_bytes=4096)
+    r = client.post("/v1/objects", json={"primitive": {"type": "box", "extents": [1, 1, 1]}})
+    assert r.status_code == 201
+
+
+def test_unknown_route_and_method_are_problems(client):
+    body = assert_problem(client.get("/v1/nothing-here"), 404)
+    assert "/v1/nothing-here" in body["detail"]
+    assert_problem(client.put("/v1/objects/demo-cuboid", json={}), 405)
+
+
+def test_a_server_bug_is_a_500_problem_without_internals(settings_factory, monkeypatch):
+    app = create_app(settings_factory())
+    with TestClient(app, raise_server_exceptions=False) as client:
+
+        def explode(*args, **kwargs):
+            raise RuntimeError("secret internal state")
+
+        monkeypatch.setattr(app.state.objects, "entries", explode)
+        r = client.get("/v1/objects")
+    body = assert_problem(r, 500)
+    assert "secret" not in r.text and "Traceback" not in r.text
+    assert body["type"] == "urn:cgahand:problem:internal-error"
+
+
+def test_openapi_declares_problem_responses(client):
+    doc = client.get("/openapi.json").json()
+    assert "Problem" in doc["components"]["schemas"]
+    assert "HTTPValidationError" not in doc["components"]["schemas"]
+    declared = set()
+    for path, operations in doc["paths"].items():
+        for method, operation in operations.items():
+            for code, reply in operation["responses"].items():
+                if code[0] in "45":
+                    assert list(reply["content"]) == ["application/problem+json"], (path, code)
+                    declared.add(int(code))
+            if path.startswith("/v1"):
+                assert "401" in operation["responses"], (method, path)
+    assert {400, 401, 404, 409, 413, 415, 422} <= declared
+    create = doc["paths"]["/v1/objects"]["post"]
+    content = create["requestBody"]["content"]
+    assert set(content) == {"application/json", "multipart/form-data"}
+    assert content["application/json"]["examples"]
+    assert "ObjectCreate" in doc["components"]["schemas"]
+    assert "file" in content["multipart/form-data"]["schema"]["properties"]

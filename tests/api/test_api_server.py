@@ -1,0 +1,133 @@
+"""A real ``cgahand serve`` process on a loopback port: uploads survive a restart."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _env(**values: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CGAHAND_")}
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env.update(values)
+    return env
+
+
+def _serve(data_dir: Path, port: int, **extra: str) -> subprocess.Popen:
+    env = _env(
+        CGAHAND_DATA_DIR=str(data_dir),
+        CGAHAND_PORT=str(port),
+        CGAHAND_HOST="127.0.0.1",
+        CGAHAND_LOG_LEVEL="warning",
+        **extra,
+    )
+    return subprocess.Popen(
+        [sys.executable, "-m", "api.cli", "serve"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+
+
+def _wait_ready(proc: subprocess.Popen, base: str, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            out = proc.stdout.read().decode(errors="replace") if proc.stdout else ""
+            raise AssertionError(f"server exited with {proc.returncode}:\n{out}")
+        try:
+            if httpx.get(f"{base}/readyz", timeout=1.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.1)
+    raise AssertionError(f"server not ready after {timeout} s")
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+    if proc.stdout:
+        proc.stdout.close()
+
+
+def test_object_survives_a_process_restart(tmp_path):
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    headers = {"X-API-Key": "k-123"}
+    proc = _serve(tmp_path, port, CGAHAND_API_KEY="k-123")
+    try:
+        _wait_ready(proc, base)
+        assert httpx.get(f"{base}/v1/objects", timeout=5).status_code == 401
+        r = httpx.post(
+            f"{base}/v1/objects",
+            headers=headers,
+            timeout=10,
+            json={"name": "cup", "primitive": {"type": "cylinder", "radius": 0.04, "height": 0.09}},
+        )
+        assert r.status_code == 201, r.text
+        created = r.json()
+    finally:
+        _stop(proc)
+    assert proc.returncode in (0, -15)  # uvicorn re-raises SIGTERM after a clean shutdown
+
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = _serve(tmp_path, port, CGAHAND_API_KEY="k-123")
+    try:
+        _wait_ready(proc, base)
+        again = httpx.get(f"{base}/v1/objects/{created['id']}", headers=headers, timeout=5)
+        assert again.status_code == 200, again.text
+        assert again.json()["triangles"] == created["triangles"]
+        assert again.json()["name"] == "cup"
+        assert "cgahand_objects 4" in httpx.get(f"{base}/metrics", timeout=5).text
+    finally:
+        _stop(proc)
+
+
+def _run_cli(tmp_path: Path, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "api.cli", "serve"],
+        cwd=ROOT,
+        env=_env(**{"CGAHAND_DATA_DIR": str(tmp_path), **env}),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_bad_settings_stop_the_service_with_a_clear_message(tmp_path):
+    done = _run_cli(tmp_path, CGAHAND_PORT="0", CGAHAND_MAX_BODY_BYTES="lots")
+    assert done.returncode == 2
+    assert "CGAHAND_PORT" in done.stderr and "CGAHAND_MAX_BODY_BYTES" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+def test_unusable_data_dir_stops_the_service(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    done = _run_cli(tmp_path, CGAHAND_DATA_DIR=str(blocker / "data"))
+    assert done.returncode == 1
+    assert "data directory" in done.stderr and "Traceback" not in done.stderr
