@@ -69,7 +69,8 @@ class JointPoses:
         return self.matrices[:, :3, 3]
 
 
-def _vector(value: object, field: str, n: int, where: str) -> np.ndarray:
+def _numbers(value: object, field: str, n: int, where: str) -> list[float]:
+    """``value`` as a list of ``n`` finite floats (plain Python: this runs per joint)."""
     if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
         raise InvalidInput(
             f"expected `{field}` of {where} to be a list of {n} numbers, got {type(value).__name__}"
@@ -78,16 +79,21 @@ def _vector(value: object, field: str, n: int, where: str) -> np.ndarray:
         raise InvalidInput(
             f"expected `{field}` of {where} to have {n} components, got {len(value)}"  # type: ignore[arg-type]
         )
-    out = np.empty(n)
+    out = []
     for i, c in enumerate(value):  # type: ignore[union-attr]
         if isinstance(c, bool) or not isinstance(c, (Real, np.floating, np.integer)):
             raise InvalidInput(
                 f"expected `{field}` of {where} to hold numbers, got {type(c).__name__} at [{i}]"
             )
-        out[i] = float(c)
-    if not np.all(np.isfinite(out)):
-        raise InvalidInput(f"expected `{field}` of {where} to be finite, got NaN or infinity")
+        f = float(c)
+        if not math.isfinite(f):
+            raise InvalidInput(f"expected `{field}` of {where} to be finite, got NaN or infinity")
+        out.append(f)
     return out
+
+
+def _vector(value: object, field: str, n: int, where: str) -> np.ndarray:
+    return np.array(_numbers(value, field, n, where))
 
 
 def parse_matrix(value: object, where: str = "the joint") -> np.ndarray:
@@ -126,6 +132,46 @@ def parse_matrix(value: object, where: str = "the joint") -> np.ndarray:
     return out
 
 
+def _read_pose(value: object, where: str) -> tuple[object, float]:
+    """A pose's ``(matrix (4, 4), radius)`` or ``((position, unit quaternion), radius)``,
+    validated; quaternions are left for one batched conversion."""
+    if not isinstance(value, Mapping):
+        raise InvalidInput(f"expected {where} to be an object, got {type(value).__name__}")
+    if "matrix" in value:
+        if "position" in value or "orientation" in value:
+            raise InvalidInput(
+                f"expected {where} to have either `matrix` or `position`/`orientation`, got both"
+            )
+        pose: object = parse_matrix(value["matrix"], where)
+    else:
+        for key in ("position", "orientation"):
+            if key not in value:
+                raise InvalidInput(f"expected {where} to have `{key}` (or a `matrix`)")
+        p = _numbers(value["position"], "position", 3, where)
+        q = _numbers(value["orientation"], "orientation", 4, where)
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        if norm == 0.0:
+            raise InvalidInput(f"expected `orientation` of {where} to be a unit quaternion, got 0")
+        if abs(norm - 1.0) > QUATERNION_NORM_TOL:
+            raise InvalidInput(
+                f"expected `orientation` of {where} to be a unit quaternion, got norm {norm:.6g}"
+            )
+        pose = (p, [c / norm for c in q])
+    radius = math.nan
+    if value.get("radius") is not None:
+        r = value["radius"]
+        if isinstance(r, bool) or not isinstance(r, (Real, np.floating, np.integer)):
+            raise InvalidInput(
+                f"expected `radius` of {where} to be a number, got {type(r).__name__}"
+            )
+        radius = float(r)
+        if not math.isfinite(radius) or radius < 0:
+            raise InvalidInput(
+                f"expected `radius` of {where} to be finite and non-negative, got {radius}"
+            )
+    return pose, radius
+
+
 def parse_pose(value: object, where: str = "the joint") -> tuple[np.ndarray, float]:
     """Validate one joint's pose.
 
@@ -142,41 +188,10 @@ def parse_pose(value: object, where: str = "the joint") -> tuple[np.ndarray, flo
     radius : float
         NaN when not given.
     """
-    if not isinstance(value, Mapping):
-        raise InvalidInput(f"expected {where} to be an object, got {type(value).__name__}")
-    if "matrix" in value:
-        if "position" in value or "orientation" in value:
-            raise InvalidInput(
-                f"expected {where} to have either `matrix` or `position`/`orientation`, got both"
-            )
-        m = parse_matrix(value["matrix"], where)
-    else:
-        for key in ("position", "orientation"):
-            if key not in value:
-                raise InvalidInput(f"expected {where} to have `{key}` (or a `matrix`)")
-        p = _vector(value["position"], "position", 3, where)
-        q = _vector(value["orientation"], "orientation", 4, where)
-        norm = float(np.linalg.norm(q))
-        if norm == 0.0:
-            raise InvalidInput(f"expected `orientation` of {where} to be a unit quaternion, got 0")
-        if abs(norm - 1.0) > QUATERNION_NORM_TOL:
-            raise InvalidInput(
-                f"expected `orientation` of {where} to be a unit quaternion, got norm {norm:.6g}"
-            )
-        m = pose_matrix(p, q / norm)
-    radius = math.nan
-    if value.get("radius") is not None:
-        r = value["radius"]
-        if isinstance(r, bool) or not isinstance(r, (Real, np.floating, np.integer)):
-            raise InvalidInput(
-                f"expected `radius` of {where} to be a number, got {type(r).__name__}"
-            )
-        radius = float(r)
-        if not math.isfinite(radius) or radius < 0:
-            raise InvalidInput(
-                f"expected `radius` of {where} to be finite and non-negative, got {radius}"
-            )
-    return m, radius
+    pose, radius = _read_pose(value, where)
+    if isinstance(pose, tuple):
+        pose = pose_matrix(np.array(pose[0]), np.array(pose[1]))
+    return pose, radius
 
 
 def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True) -> JointPoses:
@@ -216,14 +231,25 @@ def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True
         if len(missing) == 1:
             raise InvalidInput(f"joint {missing[0]!r} is missing")
         raise InvalidInput(f"{len(missing)} joints are missing: {', '.join(missing)}")
-    matrices = np.full((NUM_JOINTS, 4, 4), np.nan)
-    radii = np.full(NUM_JOINTS, np.nan)
+    # slot NUM_JOINTS holds the optional palm
+    matrices = np.full((NUM_JOINTS + 1, 4, 4), np.nan)
+    radii = np.full(NUM_JOINTS + 1, np.nan)
+    rows, positions, quaternions = [], [], []
     for name, value in joints.items():
-        if name == PALM:
-            continue
-        i = JOINT_INDEX[name]
-        matrices[i], radii[i] = parse_pose(value, f"joint {name!r}")
-    palm = None
-    if PALM in joints:
-        palm, _ = parse_pose(joints[PALM], f"joint {PALM!r}")
-    return JointPoses(matrices=matrices, radii=radii, has_palm=palm is not None, palm=palm)
+        i = NUM_JOINTS if name == PALM else JOINT_INDEX[name]
+        pose, radii[i] = _read_pose(value, f"joint {name!r}")
+        if isinstance(pose, tuple):
+            rows.append(i)
+            positions.append(pose[0])
+            quaternions.append(pose[1])
+        else:
+            matrices[i] = pose
+    if rows:  # one batched conversion for every position/orientation pose
+        matrices[rows] = pose_matrix(np.array(positions), np.array(quaternions))
+    palm = matrices[NUM_JOINTS] if PALM in joints else None
+    return JointPoses(
+        matrices=matrices[:NUM_JOINTS],
+        radii=radii[:NUM_JOINTS],
+        has_palm=palm is not None,
+        palm=palm,
+    )
