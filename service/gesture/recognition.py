@@ -1,0 +1,327 @@
+"""Gesture recognition: the visibility pattern of Table 1 and its nearest template.
+
+Per frame: the skinned hand is put in its hand frame (:mod:`service.gesture.frame`),
+rasterised into an ID buffer on each of two orthogonal planes
+(:mod:`service.gesture.visibility`), and each of the nine segments thumb / index /
+middle × PP / MP / DP is *visible* on a plane when at least ``threshold`` (default
+0.3) of its projected area is not hidden by another segment or the palm. The ``(9, 2)``
+pattern is matched against Table 1 (:mod:`service.gesture.templates`).
+
+The two planes
+--------------
+The paper says only "two orthogonal planes around the manipulation space". This module
+uses (:data:`PLANES`, views of :data:`service.gesture.frame.VIEWS`):
+
+* **plane 1, ``radial``: the sagittal plane seen from the thumb side** — the view of
+  the gap between the thumb and the fingers. The thumb and the index are in front; the
+  middle finger counts where it shows past the index.
+* **plane 2, ``distodorsal``: the plane normal to plane 1 seen from beyond the
+  fingertips and 30° above the back of the hand** — the view into the grasp over the
+  knuckles. The thumb is visible where it comes out from under the fingers, and a
+  finger's distal phalanx is hidden once the finger wraps past ~130° of total flexion
+  (it lies under its middle phalanx).
+
+They were chosen because they reproduce Table 1 with natural poses; the choices tried
+on the canonical poses of ``examples/poses`` and rejected:
+
+* the palmar and dorsal views as either plane: from the palm a flexed finger's PP is
+  always behind its own MP ("index PP N"), from the back the MP of a wrapped finger
+  is always under its PP (Table 1 has every MP ``Y`` on plane 2);
+* the ulnar view (the ring and little fingers hide the index and middle) and the
+  proximal view (it would look through the forearm);
+* the untilted distal view (straight from the fingertips) as plane 2: a finger's DP is
+  hidden there only past ~180° of total flexion, so a natural 4 cm cylinder grip
+  (fingers 60/60/20°) shows both DPs, 2 cells off Table 1's *hold*;
+* other tilts of plane 2 toward the back, on the final canonical poses (mismatches
+  grasp / pinch / hold to their own columns): 0° → 1 / 4 / 3, 15° → 1 / 3 / 3,
+  **30° → 0 / 0 / 1**, 45° → 1 / 1 / 1 (the thumb metacarpal shows in every pose),
+  60° → 2 / 1 / 3 (the MPs of the cylinder grip hide under the knuckles). The poses
+  were tuned for 30°, so this favours it; the untilted view fails *hold* for any
+  natural 4 cm grip, as above.
+
+Table 1 under this choice
+-------------------------
+Plane 1 is ``Y`` everywhere except the middle PP in *hold* (index and middle wrap
+the cylinder alike, the middle behind) and the middle DP in *pinch* (curled behind the
+index). On plane 2 the fingers' DP is ``Y`` only in *grasp* (a cube is held without
+wrapping), the thumb DP is ``N`` (it works under the fingers), the thumb MP ``N`` only
+in *pinch* (the whole thumb under the curled index).
+
+One cell is not reproduced with a natural pose: **thumb PP on plane 2** ("Y/N" in all
+three gestures). The thumb metacarpal lies along the radial edge of the palm; in a
+power grip (*hold*) it is abducted away from the palm and seen from any viewpoint
+above the fingers, and no plane that keeps the other cells hides it without hiding
+the thumb MP too. The canonical *hold* therefore differs from its column in that cell
+(1 mismatch); *grasp* and *pinch* match theirs exactly. Because the cell is ``N`` in
+every column it never changes which template is nearest.
+
+Cost
+----
+Two ID buffers of the 4 504-triangle built-in hand at 2 mm: about 1 ms per frame on
+one core (0.8 ms at 3 mm); the frame, the pattern and the matching are a few percent
+of it.
+"""
+
+from __future__ import annotations
+
+import time
+import weakref
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from service.errors import InvalidInput
+from service.gesture.frame import hand_frame, view_matrix
+from service.gesture.templates import (
+    DIGITS,
+    SEGMENTS,
+    check_max_mismatches,
+    match,
+    pattern_dict,
+)
+from service.gesture.visibility import DEFAULT_RESOLUTION, _rasterize, winding_sign
+from service.hand.joints import SEGMENT_LABELS, label_of
+from service.hand.model import HandModel
+
+__all__ = [
+    "DEFAULT_MAX_MISMATCHES",
+    "DEFAULT_THRESHOLD",
+    "PLANES",
+    "GestureResult",
+    "recognize",
+    "segment_fractions",
+]
+
+PLANES: tuple[str, str] = ("radial", "distodorsal")
+"""The views of plane 1 and plane 2 (see the module docstring and
+:data:`service.gesture.frame.VIEWS`)."""
+DEFAULT_THRESHOLD = 0.3
+"""Visible fraction of its projected area at and above which a segment is visible."""
+DEFAULT_MAX_MISMATCHES = 2
+"""Most cells a pattern may differ from its nearest template and still get its label."""
+
+_ROWS = np.array([label_of(d, s) for d in DIGITS for s in SEGMENTS])  # (9,) label ids
+_MODEL_ARRAYS: weakref.WeakKeyDictionary[HandModel, tuple] = weakref.WeakKeyDictionary()
+
+
+def _model_arrays(model: HandModel) -> tuple:
+    """Contiguous face columns, labels and the normal sign of a model (cached)."""
+    got = _MODEL_ARRAYS.get(model)
+    if got is None:
+        f = model.faces
+        # outward normals, in anatomical coordinates, flip with the anatomical axes'
+        # handedness (left-handed on a right hand) and with an inward-wound mesh
+        sign = winding_sign(model) * (-1.0 if model.handedness == "right" else 1.0)
+        got = (
+            np.ascontiguousarray(f[:, 0]), np.ascontiguousarray(f[:, 1]),
+            np.ascontiguousarray(f[:, 2]), np.ascontiguousarray(model.face_labels), sign,
+        )  # fmt: skip
+        _MODEL_ARRAYS[model] = got
+    return got
+
+
+def _anatomical_rows(v: np.ndarray, frame: np.ndarray, handedness: str) -> np.ndarray:
+    s = -1.0 if handedness == "right" else 1.0
+    axes = frame[:3, :3] * np.array([s, -1.0, -1.0])  # columns radial, palmar, distal
+    return np.ascontiguousarray(axes.T @ (v - frame[:3, 3]).T)
+
+
+@dataclass(frozen=True)
+class GestureResult:
+    """The gesture of one frame.
+
+    Attributes
+    ----------
+    label : str
+        ``"grasp"``, ``"pinch"``, ``"hold"`` or ``"none"``.
+    mismatches : dict of str to int
+        Cells of the pattern differing from each template of Table 1.
+    visibility : dict
+        The pattern, ``{"thumb": {"PP": [plane1, plane2], "MP": …, "DP": …}, "index": …,
+        "middle": …}``, booleans.
+    visible_fraction : dict
+        Same layout, the unoccluded fraction of each segment's projected area
+        (floats in 0 … 1; 0 when it projects to no pixel).
+    timings : dict of str to float
+        Milliseconds: ``visibility`` (hand frame and both ID buffers), ``match``,
+        ``total``.
+    threshold : float
+        The visibility threshold used.
+    max_mismatches : int
+        The mismatch limit used.
+    planes : tuple
+        The two views used (names, or ``u, v, toward-viewer`` rows as lists).
+    """
+
+    label: str
+    mismatches: dict[str, int]
+    visibility: dict[str, dict[str, list[bool]]]
+    visible_fraction: dict[str, dict[str, list[float]]]
+    timings: dict[str, float] = field(default_factory=dict)
+    threshold: float = DEFAULT_THRESHOLD
+    max_mismatches: int = DEFAULT_MAX_MISMATCHES
+    planes: tuple[str, ...] = PLANES
+
+    @property
+    def recognized(self) -> bool:
+        """Whether a Table 1 gesture was recognised."""
+        return self.label != "none"
+
+    def as_dict(self) -> dict:
+        """JSON-ready form."""
+        return {
+            "label": self.label,
+            "mismatches": dict(self.mismatches),
+            "visibility": self.visibility,
+            "visible_fraction": self.visible_fraction,
+            "threshold": self.threshold,
+            "max_mismatches": self.max_mismatches,
+            "planes": list(self.planes),
+        }
+
+
+def _check_vertices(model: HandModel, skinned_vertices: object) -> np.ndarray:
+    try:
+        v = np.asarray(skinned_vertices, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput(
+            f"expected `skinned_vertices` of shape ({model.num_vertices}, 3)"
+        ) from exc
+    if v.shape != (model.num_vertices, 3):
+        raise InvalidInput(
+            f"expected `skinned_vertices` of shape ({model.num_vertices}, 3), got {tuple(v.shape)}"
+        )
+    if not np.all(np.isfinite(v)):
+        raise InvalidInput("expected `skinned_vertices` to be finite, got NaN or infinity")
+    return v
+
+
+def segment_fractions(
+    model: HandModel,
+    skinned_vertices: np.ndarray,
+    joint_poses: object,
+    *,
+    planes: tuple[str, ...] = PLANES,
+    resolution: float = DEFAULT_RESOLUTION,
+) -> np.ndarray:
+    """Visible fraction of every labelled segment on each plane.
+
+    Parameters
+    ----------
+    model : HandModel
+    skinned_vertices : (V, 3) float64
+        The model's skin in this frame (world, metres).
+    joint_poses : (25, 4, 4) or (25, 3) float64, or a JointPoses
+        This frame's joint poses (only the palm joints are used, for the hand frame).
+    planes : tuple of (str or (3, 3) float64)
+        Views (names in :data:`service.gesture.frame.VIEWS`, or rows ``u, v,
+        toward-viewer`` in anatomical coordinates), default :data:`PLANES`.
+    resolution : float
+        ID-buffer pixel size, metres.
+
+    Returns
+    -------
+    (16, P) float64
+        Rows :data:`service.hand.joints.SEGMENT_LABELS`, one column per plane.
+    """
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, float, np.floating)):
+        raise InvalidInput(f"expected `resolution` to be a number of metres, got {resolution!r}")
+    if not (np.isfinite(resolution) and resolution > 0):
+        raise InvalidInput(f"expected a positive `resolution` in metres, got {resolution!r}")
+    views = [view_matrix(view) for view in planes]
+    v = _check_vertices(model, skinned_vertices)
+    frame = hand_frame(joint_poses, model.handedness)
+    i0, i1, i2, labels, sign = _model_arrays(model)
+    rows = _anatomical_rows(v, frame, model.handedness)  # (3, V)
+    out = np.zeros((len(SEGMENT_LABELS), len(planes)))
+    for k, rot in enumerate(views):
+        uvd = rot @ rows
+        # a front face's outward normal points to the viewer: counter-clockwise in the
+        # (u, v) image when the view's rows are right-handed; the anatomical axes' own
+        # handedness and the mesh winding enter ``sign``
+        r0, r1, r2 = rot
+        det = (r0[1] * r1[2] - r0[2] * r1[1]) * r2[0] + (r0[2] * r1[0] - r0[0] * r1[2]) * r2[1]
+        det += (r0[0] * r1[1] - r0[1] * r1[0]) * r2[2]
+        orientation = 1 if det * sign > 0 else -1
+        cov = _rasterize(uvd, i0, i1, i2, labels, orientation, resolution,
+                         len(SEGMENT_LABELS), False)  # fmt: skip
+        out[:, k] = cov.fraction
+    return out
+
+
+def recognize(
+    model: HandModel,
+    skinned_vertices: np.ndarray,
+    joint_poses: object,
+    *,
+    threshold: float = DEFAULT_THRESHOLD,
+    max_mismatches: int = DEFAULT_MAX_MISMATCHES,
+    resolution: float = DEFAULT_RESOLUTION,
+    planes: tuple[str, str] = PLANES,
+) -> GestureResult:
+    """Recognise grasp, pinch or hold from the visibility of the finger segments.
+
+    Parameters
+    ----------
+    model : HandModel
+        The hand (its faces and face labels are rasterised).
+    skinned_vertices : (V, 3) float64
+        The skin of this frame, world coordinates, metres.
+    joint_poses : (25, 4, 4) or (25, 3) float64, or a JointPoses
+        This frame's joint poses (for the hand frame).
+    threshold : float
+        A segment is visible on a plane when at least this fraction (0 … 1) of its
+        projected area is unoccluded; default 0.3.
+    max_mismatches : int
+        Largest number of cells (of 18) a pattern may differ from its nearest
+        template; default 2; beyond it the label is ``"none"``.
+    resolution : float
+        ID-buffer pixel size in metres; default 2 mm.
+    planes : (view, view)
+        Views of plane 1 and plane 2 (names in :data:`service.gesture.frame.VIEWS`
+        or ``(3, 3)`` rows ``u, v, toward-viewer``); default :data:`PLANES`.
+
+    Returns
+    -------
+    GestureResult
+
+    Raises
+    ------
+    InvalidInput
+        Wrong shapes, non-finite input, a threshold outside 0 … 1, a mismatch limit
+        outside 0 … 18, an unknown view.
+    """
+    t0 = time.perf_counter()
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.floating)):
+        raise InvalidInput(f"expected `threshold` to be a number in 0 … 1, got {threshold!r}")
+    if not (np.isfinite(threshold) and 0.0 <= threshold <= 1.0):
+        raise InvalidInput(f"expected `threshold` in 0 … 1, got {threshold!r}")
+    check_max_mismatches(max_mismatches)
+    if len(planes) != 2:
+        raise InvalidInput(f"expected two planes, got {len(planes)}")
+    fr = segment_fractions(model, skinned_vertices, joint_poses, planes=planes,
+                           resolution=resolution)  # fmt: skip
+    t1 = time.perf_counter()
+    rows = fr[_ROWS]  # (9, 2)
+    pattern = rows >= threshold
+    label, mismatches = match(pattern, rows, threshold, max_mismatches)
+    t2 = time.perf_counter()
+    fractions = {
+        d: {s: [float(rows[3 * i + j, 0]), float(rows[3 * i + j, 1])]
+            for j, s in enumerate(SEGMENTS)}
+        for i, d in enumerate(DIGITS)
+    }  # fmt: skip
+    return GestureResult(
+        label=label,
+        mismatches=mismatches,
+        visibility=pattern_dict(pattern),
+        visible_fraction=fractions,
+        timings={
+            "visibility": 1e3 * (t1 - t0),
+            "match": 1e3 * (t2 - t1),
+            "total": 1e3 * (time.perf_counter() - t0),
+        },
+        threshold=float(threshold),
+        max_mismatches=int(max_mismatches),
+        planes=tuple(p if isinstance(p, str) else np.asarray(p).tolist() for p in planes),
+    )
