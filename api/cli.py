@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from api.replay_cli import add_parser as add_replay_parser
+
 __all__ = ["main"]
 
 
@@ -35,7 +37,9 @@ def _serve(args: argparse.Namespace) -> int:
         log_level=settings.log_level,
         access_log=False,
         proxy_headers=True,
-        ws_max_size=settings.max_ws_message_bytes,
+        # above the app's own limit, so that an oversized message gets the app's error
+        # message and close code 1009 rather than only uvicorn's close
+        ws_max_size=2 * settings.max_ws_message_bytes,
         timeout_graceful_shutdown=10,
     )
     return 0
@@ -48,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--host", default=None, help="bind address (default CGAHAND_HOST)")
     serve.add_argument("--port", type=int, default=None, help="port (default CGAHAND_PORT)")
     serve.set_defaults(func=_serve)
+    add_replay_parser(sub)
     return parser
 
 

@@ -10,18 +10,21 @@ from api.stores import HandCatalog, ObjectCatalog
 
 __all__ = ["get_hands", "get_metrics", "get_objects", "get_settings"]
 
+# ``async`` because they never block: FastAPI runs a sync dependency in the thread
+# pool, a hop that costs more than the lookup.
 
-def get_settings(conn: HTTPConnection) -> Settings:
+
+async def get_settings(conn: HTTPConnection) -> Settings:
     return conn.app.state.settings
 
 
-def get_objects(conn: HTTPConnection) -> ObjectCatalog:
+async def get_objects(conn: HTTPConnection) -> ObjectCatalog:
     return conn.app.state.objects
 
 
-def get_hands(conn: HTTPConnection) -> HandCatalog:
+async def get_hands(conn: HTTPConnection) -> HandCatalog:
     return conn.app.state.hands
 
 
-def get_metrics(conn: HTTPConnection) -> Metrics:
+async def get_metrics(conn: HTTPConnection) -> Metrics:
     return conn.app.state.metrics

@@ -36,6 +36,7 @@ from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
 from api.routers import V1_ROUTERS, health
 from api.schemas.objects import ObjectCreate
 from api.security import ApiKeyMiddleware, require_api_key
+from api.sessions import SessionStore
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog, SqliteStore
 
@@ -67,6 +68,7 @@ def _load(app: FastAPI) -> None:
     app.state.hands = HandCatalog(store)
     app.state.hands.load()
     app.state.objects.load()
+    app.state.sessions = SessionStore(settings.session_ttl_s, settings.max_sessions)
     log.info(
         "cgahand ready: %d objects, %d hands, store %s",
         len(app.state.objects),
@@ -138,7 +140,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=VERSION,
         description=_DESCRIPTION,
         lifespan=_lifespan,
-        openapi_tags=[{"name": "objects"}, {"name": "hands"}, {"name": "health"}],
+        openapi_tags=[
+            {"name": "frames"},
+            {"name": "sessions"},
+            {"name": "objects"},
+            {"name": "hands"},
+            {"name": "health"},
+        ],
     )
     app.state.settings = settings
     metrics = Metrics()

@@ -89,7 +89,7 @@ class ApiKeyMiddleware:
         await self.app(scope, receive, send)
 
 
-def require_api_key(
+async def require_api_key(
     conn: HTTPConnection,
     _key: Annotated[str | None, Security(_header)] = None,
     _token: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)] = None,
@@ -98,7 +98,8 @@ def require_api_key(
 
     The two ``Security`` parameters only declare the schemes in OpenAPI (so ``/docs``
     has an *Authorize* button); the check reads the headers itself so that it works
-    for WebSocket connections too.
+    for WebSocket connections too. ``async``: it never blocks, and a sync dependency
+    would cost a thread-pool hop on every request.
     """
     settings = conn.app.state.settings
     if settings.api_key is None:

@@ -1,0 +1,260 @@
+"""``/v1/sessions``: stateful validation over HTTP, and the WebSocket stream.
+
+WebSocket protocol (``/v1/sessions/{id}/stream``; the API key as a header or
+``?api_key=``):
+
+- the server accepts, then closes with **4404** (reason: ``session 'x' is unknown or
+  expired``) if the session does not exist (or expires, or is deleted, while
+  streaming);
+- each client message (text, or binary UTF-8) is one frame, the JSON of
+  ``POST /v1/sessions/{id}/frames``; each answer is one text message: the frame's
+  result with ``"type": "result"`` added, in order, one frame in flight per socket;
+- a message that is not JSON or not a valid frame is answered with ``{"type":
+  "error", "status": 400 | 404 | 422, "title", "detail", "errors": [{"loc", "msg",
+  "type"}]}`` and the socket stays open (the session is unchanged);
+- a message over ``CGAHAND_MAX_WS_MESSAGE_BYTES`` is answered with an error of status
+  413, then the socket is closed with **1009** (message too big).
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Response, WebSocket, status
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.websockets import WebSocketDisconnect
+
+from api.deps import get_hands, get_objects, get_settings
+from api.problems import problem_responses, validation_items
+from api.scene import JsonBytesResponse, get_sessions, json_bytes, resolve_scene
+from api.schemas.frames import FrameIn, FrameResult
+from api.schemas.sessions import SessionCreate, SessionDetail, SessionOut
+from api.sessions import SessionEntry, SessionStore, iso_time, unknown_session
+from api.settings import Settings
+from api.stores import HandCatalog, ObjectCatalog
+from service.errors import InvalidInput, NotFound
+from service.pipeline import Session
+
+__all__ = ["WS_CLOSE_TOO_BIG", "WS_CLOSE_UNKNOWN_SESSION", "router"]
+
+log = logging.getLogger("cgahand.api")
+
+router = APIRouter(prefix="/sessions", tags=["sessions"])
+
+WS_CLOSE_UNKNOWN_SESSION = 4404
+WS_CLOSE_TOO_BIG = 1009
+
+Store = Annotated[SessionStore, Depends(get_sessions)]
+
+
+def session_out(entry: SessionEntry, cls: type[SessionOut] = SessionOut, **extra) -> SessionOut:
+    return cls(
+        session_id=entry.id,
+        model=entry.model_id,
+        handedness=entry.handedness,
+        skinning=entry.skinning,
+        thresholds=entry.thresholds,
+        objects=entry.objects,
+        created_at=iso_time(entry.created_at),
+        expires_at=iso_time(entry.expires_at),
+        ttl_s=entry.ttl_s,
+        frames=entry.frames,
+        stream=f"/v1/sessions/{entry.id}/stream",
+        **extra,
+    )
+
+
+@router.post(
+    "",
+    status_code=status.HTTP_201_CREATED,
+    response_model=SessionOut,
+    summary="Start a session",
+    responses=problem_responses(400, 401, 404, 413, 422, 503),
+)
+def create_session(
+    body: SessionCreate,
+    hands: Annotated[HandCatalog, Depends(get_hands)],
+    objects: Annotated[ObjectCatalog, Depends(get_objects)],
+    store: Store,
+    response: Response,
+) -> SessionOut:
+    """A hand model, skinning, thresholds and the scene's objects, tracked over time.
+
+    Frames go to ``POST /v1/sessions/{id}/frames`` or the WebSocket
+    ``/v1/sessions/{id}/stream``. The session expires ``ttl_s`` after its last frame;
+    with ``CGAHAND_MAX_SESSIONS`` live sessions, creating another is a 503.
+    """
+    scene = resolve_scene(
+        hands,
+        objects,
+        model=body.model,
+        handedness=body.handedness,
+        skinning=body.skinning,
+        thresholds=body.thresholds,
+        placements=body.objects,
+    )
+    engine = Session(scene.model, scene.objects, scene.skinning, scene.thresholds)
+    entry = store.create(
+        engine,
+        model_id=scene.model.id,
+        handedness=scene.model.handedness,
+        skinning=scene.skinning,
+        thresholds=scene.thresholds.as_dict(),
+        objects=scene.objects_out(),
+    )
+    response.headers["Location"] = f"/v1/sessions/{entry.id}"
+    return session_out(entry)
+
+
+def run_frame(entry: SessionEntry, frame: FrameIn) -> dict[str, Any]:
+    """One frame through the session (a frame moving an unknown object is a 422)."""
+    try:
+        return entry.process(frame.engine_frame()).as_dict()
+    except NotFound as exc:  # the session exists; the frame names a foreign object
+        raise InvalidInput(str(exc)) from None
+
+
+@router.post(
+    "/{session_id}/frames",
+    response_model=FrameResult,
+    response_class=JsonBytesResponse,
+    summary="Send one frame to a session",
+    responses=problem_responses(400, 401, 404, 413, 422),
+)
+def post_frame(session_id: str, frame: FrameIn, store: Store) -> JsonBytesResponse:
+    """The frame's result, with the hand's state over time and the session's events.
+
+    A frame's ``objects`` only move the session's objects (a held object follows the
+    hand whatever the frame says); ``timestamp_ms`` must not go back in time (default:
+    the last one + 1/90 s).
+    """
+    entry = store.get(session_id)
+    return JsonBytesResponse(run_frame(entry, frame))
+
+
+@router.get(
+    "/{session_id}",
+    response_model=SessionDetail,
+    summary="A session and its summary",
+    responses=problem_responses(401, 404),
+)
+def get_session(session_id: str, store: Store) -> SessionDetail:
+    """Settings, lifetime and the summary: frames, valid frames, the event log
+    (grasp_start / release), time to grasp, contacts per segment, held objects.
+    Reading a session does not extend its life."""
+    entry = store.get(session_id)
+    return session_out(entry, SessionDetail, summary=entry.summary())
+
+
+@router.delete(
+    "/{session_id}",
+    status_code=status.HTTP_204_NO_CONTENT,
+    summary="End a session",
+    responses=problem_responses(401, 404),
+)
+def delete_session(session_id: str, store: Store) -> Response:
+    store.delete(session_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+# -- WebSocket -------------------------------------------------------------------------
+
+
+def _error(status_code: int, detail: str, errors: list[dict] | None = None) -> str:
+    titles = {400: "Bad Request", 404: "Not Found", 413: "Content Too Large"}
+    body = {
+        "type": "error",
+        "status": status_code,
+        "title": titles.get(status_code, "Unprocessable Content"),
+        "detail": detail,
+        "errors": errors or [{"loc": [], "msg": detail, "type": "invalid_input"}],
+    }
+    if status_code >= 500:
+        body["title"] = "Internal Server Error"
+    return json_bytes(body).decode("utf-8")
+
+
+def _reason(text: str) -> str:
+    """A close reason fits in 123 bytes."""
+    data = text.encode("utf-8")
+    return text if len(data) <= 123 else data[:120].decode("utf-8", "ignore") + "..."
+
+
+def _summary(items: list[dict]) -> str:
+    first = items[0]
+    where = ".".join(str(p) for p in first["loc"]) or "message"
+    more = f" (and {len(items) - 1} more)" if len(items) > 1 else ""
+    return f"{where}: {first['msg']}{more}"
+
+
+def _parse(data: str | bytes) -> FrameIn | str:
+    """The frame, or the error message to send back."""
+    try:
+        return FrameIn.model_validate_json(data)
+    except ValidationError as exc:
+        items = validation_items(exc.errors(include_url=False, include_input=False))
+        if any(i["type"] == "json_invalid" for i in items):
+            return _error(400, f"malformed JSON: {_summary(items)}", items)
+        if any(i["type"] == "model_type" and not i["loc"] for i in items):
+            return _error(422, "expected a frame object (one JSON object per message)", items)
+        return _error(422, _summary(items), items)
+
+
+@router.websocket("/{session_id}/stream")
+async def stream(
+    websocket: WebSocket,
+    session_id: str,
+    store: Store,
+    settings: Annotated[Settings, Depends(get_settings)],
+) -> None:
+    """One frame per message in, one result per message out (see the module doc)."""
+    await websocket.accept()
+    try:
+        entry = store.get(session_id, touch=True)
+    except NotFound as exc:
+        await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(str(exc)))
+        return
+    limit = settings.max_ws_message_bytes
+    try:
+        while True:
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            data = message.get("text")
+            if data is not None:
+                size = len(data) if len(data) * 4 <= limit else len(data.encode("utf-8"))
+            else:
+                data = message.get("bytes") or b""
+                size = len(data)
+            if size > limit:
+                detail = (
+                    f"the message has {size} bytes, more than the limit of {limit} "
+                    "(CGAHAND_MAX_WS_MESSAGE_BYTES)"
+                )
+                await websocket.send_text(_error(413, detail))
+                await websocket.close(WS_CLOSE_TOO_BIG, reason="message too big")
+                return
+            frame = _parse(data)
+            if isinstance(frame, str):
+                await websocket.send_text(frame)
+                continue
+            if session_id not in store:
+                detail = str(unknown_session(session_id))
+                await websocket.send_text(_error(404, detail))
+                await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(detail))
+                return
+            try:
+                result = await run_in_threadpool(run_frame, entry, frame)
+            except InvalidInput as exc:
+                await websocket.send_text(_error(422, str(exc)))
+                continue
+            except Exception as exc:  # a bug: logged, the socket stays usable
+                log.error("unhandled %s in a session stream", type(exc).__name__, exc_info=exc)
+                await websocket.send_text(_error(500, "internal error; the failure was logged"))
+                continue
+            result["type"] = "result"
+            await websocket.send_text(json_bytes(result).decode("utf-8"))
+    except WebSocketDisconnect:
+        return

@@ -1,0 +1,134 @@
+"""From validated request settings to engine inputs, and engine results to JSON bytes.
+
+Shared by ``/v1/validate``, ``/v1/sessions`` (HTTP and WebSocket) and ``/v1/replay``:
+:func:`resolve_scene` looks the hand model and the objects up in the catalogs (404
+naming the id), builds :class:`service.thresholds.Thresholds` and places the objects;
+:func:`json_bytes` writes a result (the engine's dicts) without a pydantic round trip.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+from starlette.requests import HTTPConnection
+from starlette.responses import JSONResponse
+
+from api.schemas.frames import ObjectPlacement, ThresholdsIn
+from api.sessions import SessionStore
+from api.stores import HandCatalog, ObjectCatalog
+from service.errors import InvalidInput
+from service.hand import HandModel
+from service.pipeline import PlacedObject, parse_object_pose, pose_dict
+from service.thresholds import Thresholds
+
+__all__ = ["JsonBytesResponse", "Scene", "get_sessions", "json_bytes", "resolve_scene"]
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What a validation, a session or a replay runs with."""
+
+    model: HandModel
+    objects: list[PlacedObject]
+    skinning: str
+    thresholds: Thresholds
+
+    def objects_out(self) -> list[dict]:
+        return [{"object_id": o.id, "pose": pose_dict(o.pose)} for o in self.objects]
+
+
+def resolve_scene(
+    hands: HandCatalog,
+    objects: ObjectCatalog,
+    *,
+    model: str | None,
+    handedness: str | None,
+    skinning: str,
+    thresholds: ThresholdsIn | None,
+    placements: list[ObjectPlacement],
+) -> Scene:
+    """The hand model (``model``, else the built-in of ``handedness``, else right).
+
+    Raises NotFound for an unknown hand or object id, InvalidInput for a model of the
+    other handedness, an object listed twice or a pose that is not rigid.
+    """
+    if model is not None:
+        hand = hands.model(model)
+        if handedness is not None and hand.handedness != handedness:
+            raise InvalidInput(
+                f"the hand is {handedness!r} but model '{model}' is a {hand.handedness} hand"
+            )
+    else:
+        hand = hands.default(handedness or "right")
+    placed, seen = [], set()
+    for i, p in enumerate(placements):
+        if p.object_id in seen:
+            raise InvalidInput(f"object '{p.object_id}' is listed twice (objects[{i}])")
+        seen.add(p.object_id)
+        pose = parse_object_pose(
+            None if p.pose is None else p.pose.model_dump(exclude_none=True),
+            f"the pose of objects[{i}] ('{p.object_id}')",
+        )
+        placed.append(PlacedObject(objects.model(p.object_id), pose))
+    limits = Thresholds.from_mapping(thresholds.overrides() if thresholds else None)
+    return Scene(hand, placed, skinning, limits)
+
+
+# -- JSON out --------------------------------------------------------------------------
+
+
+def _finite(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def json_bytes(content: Any) -> bytes:
+    """Compact UTF-8 JSON; a non-finite float (JSON has none) is written as null."""
+    try:
+        text = json.dumps(content, ensure_ascii=False, allow_nan=False, separators=(",", ":"))
+    except ValueError:
+        text = json.dumps(
+            _finite(content), ensure_ascii=False, allow_nan=False, separators=(",", ":")
+        )
+    return text.encode("utf-8")
+
+
+class JsonBytesResponse(JSONResponse):
+    """A JSON response rendered by :func:`json_bytes` (no validation on the way out)."""
+
+    media_type = "application/json"
+
+    def render(self, content: Any) -> bytes:
+        return json_bytes(content)
+
+
+# -- the session store on app.state ----------------------------------------------------
+
+_CREATE_LOCK = threading.Lock()
+
+
+async def get_sessions(conn: HTTPConnection) -> SessionStore:
+    """Dependency: ``app.state.sessions``, created on first use from the settings.
+
+    ``async`` because it never blocks: FastAPI runs a sync dependency in the thread
+    pool, a hop that costs more than the lookup.
+    """
+    state = conn.app.state
+    store = getattr(state, "sessions", None)
+    if store is None:
+        with _CREATE_LOCK:
+            store = getattr(state, "sessions", None)
+            if store is None:
+                settings = state.settings
+                store = SessionStore(settings.session_ttl_s, settings.max_sessions)
+                state.sessions = store
+    return store

@@ -1,0 +1,147 @@
+"""A real ``cgahand serve`` process: a frame over HTTP and over a WebSocket, and
+``cgahand replay --server``."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from frames_support import SPHERE, assert_same_results, grasp_release_frames, jsonl
+
+from api.schemas.frames import EXAMPLE_FRAME
+
+websockets_sync = pytest.importorskip("websockets.sync.client")
+from websockets.exceptions import ConnectionClosed  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[2]
+KEY = "k-frames"
+pytestmark = pytest.mark.slow
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _env(**values: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CGAHAND_")}
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env.update(values)
+    return env
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    port = _free_port()
+    base = f"http://127.0.0.1:{port}"
+    env = _env(
+        CGAHAND_DATA_DIR=str(tmp_path_factory.mktemp("data")),
+        CGAHAND_PORT=str(port),
+        CGAHAND_HOST="127.0.0.1",
+        CGAHAND_LOG_LEVEL="warning",
+        CGAHAND_API_KEY=KEY,
+        CGAHAND_MAX_WS_MESSAGE_BYTES="4096",
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "api.cli", "serve"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while True:
+            if proc.poll() is not None:
+                out = proc.stdout.read().decode(errors="replace") if proc.stdout else ""
+                raise AssertionError(f"server exited with {proc.returncode}:\n{out}")
+            try:
+                if httpx.get(f"{base}/readyz", timeout=1.0).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise AssertionError("server not ready after 30 s")
+            time.sleep(0.1)
+        yield base
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+        if proc.stdout:
+            proc.stdout.close()
+
+
+def test_a_frame_over_http_and_over_a_websocket(server):
+    headers = {"X-API-Key": KEY}
+    with httpx.Client(base_url=server, headers=headers, timeout=10) as http:
+        stateless = http.post("/v1/validate", json={**EXAMPLE_FRAME, "objects": SPHERE})
+        assert stateless.status_code == 200, stateless.text
+        assert stateless.json()["valid"] is True
+        sid = http.post("/v1/sessions", json={"objects": SPHERE}).json()["session_id"]
+        by_http = http.post(f"/v1/sessions/{sid}/frames", json=EXAMPLE_FRAME).json()
+        sid2 = http.post("/v1/sessions", json={"objects": SPHERE}).json()["session_id"]
+    ws_url = server.replace("http://", "ws://") + f"/v1/sessions/{sid2}/stream?api_key={KEY}"
+    with websockets_sync.connect(ws_url, open_timeout=10) as ws:
+        ws.send(json.dumps(EXAMPLE_FRAME))
+        by_ws = json.loads(ws.recv(timeout=10))
+        ws.send("garbage")
+        assert json.loads(ws.recv(timeout=10))["status"] == 400
+        ws.send(json.dumps({**EXAMPLE_FRAME, "pad": "x" * 5000}))
+        assert json.loads(ws.recv(timeout=10))["status"] == 413
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=10)
+    assert closed.value.rcvd.code == 1009
+    assert by_ws["type"] == "result" and by_http["valid"] is True
+    assert_same_results(by_http, by_ws, atol=0.0)
+
+
+def test_websocket_refusals(server):
+    base = server.replace("http://", "ws://")
+    with websockets_sync.connect(f"{base}/v1/sessions/nope/stream?api_key={KEY}") as ws:
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=10)
+    assert closed.value.rcvd.code == 4404 and "unknown or expired" in closed.value.rcvd.reason
+    with pytest.raises(Exception) as refused:  # closed before the handshake completes
+        with websockets_sync.connect(f"{base}/v1/sessions/nope/stream") as ws:
+            ws.recv(timeout=10)
+    assert "403" in str(refused.value) or "1008" in str(refused.value)
+
+
+def test_cli_replay_against_the_server(server, tmp_path):
+    frames = grasp_release_frames()
+    path = tmp_path / "take.jsonl"
+    path.write_bytes(jsonl(frames, {"objects": SPHERE}))
+    done = subprocess.run(
+        [sys.executable, "-m", "api.cli", "replay", str(path), "--server", server, "--json"],
+        cwd=ROOT,
+        env=_env(CGAHAND_API_KEY=KEY),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    assert summary["frames"] == len(frames)
+    assert [e["event"] for e in summary["events"]] == ["grasp_start", "release"]
+    assert f"{len(frames)}/{len(frames)} frames" in done.stderr
+    wrong = subprocess.run(
+        [sys.executable, "-m", "api.cli", "replay", str(path), "--server", server],
+        cwd=ROOT,
+        env=_env(CGAHAND_API_KEY="wrong"),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert wrong.returncode == 1 and "401" in wrong.stderr

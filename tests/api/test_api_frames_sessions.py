@@ -1,0 +1,199 @@
+"""``/v1/sessions``: create, frames, summary, delete; the store's TTL, cap and locking."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+from api_support import assert_problem
+from frames_support import SPHERE, angles_frame, grasp_release_frames
+
+from api.schemas.sessions import SessionCreate
+from api.sessions import SessionStore
+from service.errors import NotFound
+
+
+def new_session(client, **body) -> dict:
+    r = client.post("/v1/sessions", json={"objects": SPHERE, **body})
+    assert r.status_code == 201, r.text
+    return r.json()
+
+
+def test_create_answers_201_with_the_session(client):
+    r = client.post("/v1/sessions", json={"objects": SPHERE, "thresholds": {"min_contacts": 2}})
+    assert r.status_code == 201, r.text
+    body = r.json()
+    assert r.headers["location"] == f"/v1/sessions/{body['session_id']}"
+    assert body["model"] == "builtin-right" and body["handedness"] == "right"
+    assert body["skinning"] == "cga"
+    assert body["thresholds"]["min_contacts"] == 2 and body["thresholds"]["mismatch_limit"] == 2
+    assert body["objects"][0]["object_id"] == "demo-sphere"
+    assert body["objects"][0]["pose"]["position"] == pytest.approx([-0.04, -0.08, -0.08])
+    assert body["created_at"].endswith("Z") and body["expires_at"] > body["created_at"]
+    assert body["frames"] == 0 and body["stream"].endswith("/stream")
+
+
+@pytest.mark.parametrize("example", SessionCreate.model_config["json_schema_extra"]["examples"])
+def test_openapi_examples_are_accepted(client, example):
+    assert client.post("/v1/sessions", json=example).status_code == 201
+
+
+def test_create_errors(client):
+    assert_problem(client.post("/v1/sessions", json={"model": "nope"}), 404, contains="nope")
+    r = client.post("/v1/sessions", json={"objects": [{"object_id": "ghost"}]})
+    assert_problem(r, 404, contains="ghost")
+    r = client.post("/v1/sessions", json={"model": "builtin-left", "handedness": "right"})
+    assert_problem(r, 422)
+    assert_problem(client.post("/v1/sessions", json={"skinning": "x"}), 422)
+    assert_problem(client.post("/v1/sessions", json={"thresholds": {"nope": 1}}), 422)
+    assert_problem(client.post("/v1/sessions", json=[]), 422)
+
+
+def test_a_grasp_and_its_release_are_in_the_event_log(client):
+    sid = new_session(client)["session_id"]
+    states = []
+    for frame in grasp_release_frames():
+        r = client.post(f"/v1/sessions/{sid}/frames", json=frame)
+        assert r.status_code == 200, r.text
+        states.append(r.json()["hand_state"])
+        if r.json()["events"]:
+            assert r.json()["stability"] is not None
+    assert "manipulating" in states and states[-1] == "free"
+    detail = client.get(f"/v1/sessions/{sid}").json()
+    summary = detail["summary"]
+    assert detail["frames"] == summary["frames"] == len(states)
+    assert [e["event"] for e in summary["events"]] == ["grasp_start", "release"]
+    assert summary["time_to_grasp_ms"] == pytest.approx(summary["events"][0]["timestamp_ms"])
+    assert summary["frames_valid"] > 0
+    assert summary["contacts_per_segment"]["thumb-DP"] > 0
+    assert summary["held"] == []
+
+
+def test_frame_errors(client):
+    sid = new_session(client)["session_id"]
+    ok = client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 100.0))
+    assert ok.status_code == 200
+    back = client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 50.0))
+    assert_problem(back, 422, contains="back in time")
+    foreign = {**angles_frame(0.2, 200.0), "objects": [{"object_id": "demo-cuboid"}]}
+    assert_problem(
+        client.post(f"/v1/sessions/{sid}/frames", json=foreign), 422, contains="demo-cuboid"
+    )
+    left = angles_frame(0.2, 300.0, side="left")
+    assert_problem(client.post(f"/v1/sessions/{sid}/frames", json=left), 422, contains="left")
+    assert_problem(client.post(f"/v1/sessions/{sid}/frames", json={"hand": 1}), 422)
+    # the refused frames left the session as it was
+    assert client.get(f"/v1/sessions/{sid}").json()["frames"] == 1
+
+
+def test_a_frame_moves_the_sessions_objects(client):
+    sid = new_session(client)["session_id"]
+    far = {"object_id": "demo-sphere", "pose": {"position": [1, 1, 1], "orientation": [0, 0, 0, 1]}}
+    body = client.post(f"/v1/sessions/{sid}/frames", json={**angles_frame(1.0), "objects": [far]})
+    assert body.json()["objects"][0]["pose"]["position"] == [1, 1, 1]
+    assert body.json()["contacts"] == []
+
+
+@pytest.mark.parametrize("method, path", [
+    ("get", ""), ("delete", ""), ("post", "/frames"),
+])  # fmt: skip
+def test_unknown_session_is_404(client, method, path):
+    kwargs = {"json": angles_frame(0.0)} if method == "post" else {}
+    r = getattr(client, method)(f"/v1/sessions/nope{path}", **kwargs)
+    assert_problem(r, 404, contains="session 'nope' is unknown or expired")
+
+
+def test_delete(client):
+    sid = new_session(client)["session_id"]
+    r = client.delete(f"/v1/sessions/{sid}")
+    assert r.status_code == 204 and r.content == b""
+    assert_problem(client.get(f"/v1/sessions/{sid}"), 404)
+    assert_problem(client.delete(f"/v1/sessions/{sid}"), 404)
+
+
+def test_sessions_expire_after_the_ttl_and_frames_extend_it(client_factory):
+    client = client_factory(session_ttl_s=0.6)
+    idle = new_session(client)["session_id"]
+    busy = new_session(client)["session_id"]
+    for i in range(4):
+        time.sleep(0.25)
+        r = client.post(f"/v1/sessions/{busy}/frames", json=angles_frame(0.0, 10.0 * i))
+        assert r.status_code == 200, r.text
+    assert_problem(client.get(f"/v1/sessions/{idle}"), 404, contains="unknown or expired")
+    assert client.get(f"/v1/sessions/{busy}").status_code == 200
+
+
+def test_the_cap_is_a_503_with_retry_after(client_factory):
+    client = client_factory(max_sessions=2)
+    first = new_session(client)["session_id"]
+    new_session(client)
+    r = client.post("/v1/sessions", json={})
+    body = assert_problem(r, 503, contains="CGAHAND_MAX_SESSIONS")
+    assert body["type"] == "urn:cgahand:problem:too-many-sessions"
+    assert int(r.headers["retry-after"]) >= 1
+    assert client.delete(f"/v1/sessions/{first}").status_code == 204
+    new_session(client)
+
+
+def test_the_sessions_gauge(client):
+    assert "cgahand_sessions 0" in client.get("/metrics").text
+    ids = [new_session(client)["session_id"] for _ in range(3)]
+    assert "cgahand_sessions 3" in client.get("/metrics").text
+    client.delete(f"/v1/sessions/{ids[0]}")
+    assert "cgahand_sessions 2" in client.get("/metrics").text
+
+
+def test_concurrent_frames_of_one_session_are_serialised(client):
+    sid = new_session(client)["session_id"]
+    codes: list[int] = []
+    lock = threading.Lock()
+
+    def send(i: int) -> None:
+        r = client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.5))
+        with lock:
+            codes.append(r.status_code)
+
+    threads = [threading.Thread(target=send, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert codes == [200] * 8
+    summary = client.get(f"/v1/sessions/{sid}").json()["summary"]
+    assert summary["frames"] == 8
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_store_ttl_slides_and_the_cap_counts_live_sessions():
+    clock = FakeClock()
+    store = SessionStore(ttl_s=10.0, max_sessions=2, clock=clock)
+    common = {"model_id": "m", "handedness": "right", "skinning": "cga", "thresholds": {}}
+    a = store.create(object(), objects=[], **common)  # type: ignore[arg-type]
+    b = store.create(object(), objects=[], **common)  # type: ignore[arg-type]
+    clock.now += 6
+    store.get(a.id, touch=True)
+    clock.now += 6  # b is 12 s idle, a 6 s
+    assert a.id in store and b.id not in store and len(store) == 1
+    with pytest.raises(NotFound, match="unknown or expired"):
+        store.get(b.id)
+    store.create(object(), objects=[], **common)  # type: ignore[arg-type]
+    assert len(store) == 2
+    clock.now += 100
+    assert len(store) == 0
+
+
+def test_frame_examples_are_accepted(client):
+    from api.schemas.frames import FrameIn
+
+    sid = new_session(client)["session_id"]
+    for example in FrameIn.model_config["json_schema_extra"]["examples"]:
+        r = client.post(f"/v1/sessions/{sid}/frames", json=example)
+        assert r.status_code == 200, r.text
