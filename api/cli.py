@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from api.engine_cli import add_parsers as add_engine_parsers
 from api.replay_cli import add_parser as add_replay_parser
 
 __all__ = ["main"]
@@ -53,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--port", type=int, default=None, help="port (default CGAHAND_PORT)")
     serve.set_defaults(func=_serve)
     add_replay_parser(sub)
+    add_engine_parsers(sub)
     return parser
 
 

@@ -93,9 +93,9 @@ def opposed_centre(verts: np.ndarray, fingers: tuple[str, ...]) -> tuple[np.ndar
     return centre, float(radius)
 
 
-def best_hold(verts, rot, centre, radius, tries: int = 300):
-    """Search the cylinder's offset (square to its axis) and radius for the placement
-    where thumb, index and middle distal pads touch and the thumb–finger line is
+def best_hold(verts, rot, centre, radius, tries: int = 600, spread: float = 0.03):
+    """Search the cylinder's offset (square to its axis) for the placement where thumb,
+    index and middle distal pads touch at most 8 mm deep and the thumb–finger line is
     closest to the normals (the smallest worst angle of the best pair)."""
     from service.objects import from_primitive
     from service.pipeline import PlacedObject, validate_frame
@@ -105,8 +105,8 @@ def best_hold(verts, rot, centre, radius, tries: int = 300):
     hand = {"handedness": "right", "angles": angles}
     best = (np.inf, centre, radius)
     for _ in range(tries):
-        c = centre + rot[:, :2] @ rng.uniform(-0.008, 0.008, 2)
-        r = radius * rng.uniform(0.8, 1.2)
+        c = centre + rot[:, :2] @ rng.uniform(-spread, spread, 2)
+        r = radius
         m = np.eye(4)
         m[:3, :3], m[:3, 3] = rot, c
         obj = from_primitive({"type": "cylinder", "radius": r, "height": 0.15}, object_id="c")
@@ -114,12 +114,12 @@ def best_hold(verts, rot, centre, radius, tries: int = 300):
         touching = {(k.finger, k.segment) for k in res.contacts}
         if not {("thumb", "DP"), ("index", "DP"), ("middle", "DP")} <= touching:
             continue
-        if max(k.depth for k in res.contacts) > 0.006:
+        if max(k.depth for k in res.contacts) > 0.008:
             continue
         worst = min((max(p.angles_deg) for p in res.rules.grasp_pairs), default=np.inf)
         if worst < best[0]:
             best = (worst, c, r)
-    return best[1], best[2]
+    return best
 
 
 def write(sid: str, figure: str, title: str, expected: dict, preset: str, objects: list, **extra):
@@ -167,6 +167,8 @@ def main() -> None:
 
     _, h = skinned("hold")
     thumb, idx = segment(h, "thumb-DP"), segment(h, "index-DP")
+    # μ 0.6: skin on a rubber-coated handle (the paper gives no value); cone 31.0°
+    cyl = {"object_id": "cylinder", "name": "cylinder", "friction": 0.6}
     across = HAND.bind[0, :3, 0]  # the wrist's x axis runs across the fingers
     # a cylinder between thumb and fingers, its axis across the hand but square to the
     # thumb–index line, so that line crosses the axis (both normals along it)
@@ -182,8 +184,14 @@ def main() -> None:
     radial = [p - centre - ((p - centre) @ axis) * axis for p in pads]
     radius = max(np.linalg.norm(x) for x in radial) + PENETRATION
     # μ 0.6: skin on a rubber-coated handle (the paper gives no value); cone 31.0°
-    cyl = {"object_id": "cylinder", "name": "cylinder", "friction": 0.6}
-    centre, radius = best_hold(h, rot, centre, radius)
+    # the largest cylinder (down from the demo's r 20 mm) that this hold pose opposes
+    # thumb and fingers across, with the line inside the cone
+    cone = np.degrees(np.arctan(cyl["friction"]))
+    for radius in (0.02, 0.017, 0.014, 0.012, 0.010, 0.008):
+        worst, found, _ = best_hold(h, rot, centre, radius, spread=min(0.03, 1.5 * radius))
+        if worst < cone:
+            centre = found
+            break
     write("10b", "Fig. 10(b)", "hold: thumb and fingers around the cylinder, friction satisfied",
           {"valid": True, "gesture": "hold", "failing": []}, "hold",
           [{**cyl, "primitive": {"type": "cylinder", "radius": float(radius), "height": 0.15},
