@@ -57,7 +57,8 @@ def list_scenarios() -> list[str]:
     return sorted(stems, key=lambda s: (int("".join(ch for ch in s if ch.isdigit()) or 0), s))
 
 
-def _object(spec: Mapping) -> PlacedObject:
+def place_object(spec: Mapping) -> PlacedObject:
+    """A scenario object spec (id, primitive or mesh, friction, pose) built and placed."""
     oid = spec["object_id"]
     kwargs = {
         "name": spec.get("name", oid),
@@ -85,7 +86,7 @@ def load_scenario(scenario_id: str) -> Scenario:
         title=data.get("title", ""),
         expected=data["expected"],
         hand=data["hand"],
-        objects=[_object(o) for o in data["objects"]],
+        objects=[place_object(o) for o in data["objects"]],
         thresholds=Thresholds.from_mapping(data.get("thresholds")),
         skinning=data.get("skinning", "cga"),
     )
