@@ -1,7 +1,10 @@
 """``cgahand replay FILE.jsonl``: run a recording locally or against a running server.
 
 The file is JSON Lines, as ``POST /v1/replay`` takes it: an optional header line
-(``model``, ``handedness``, ``skinning``, ``thresholds``, ``objects``), then one frame
+(``model``, ``handedness``, ``skinning``, ``thresholds``, ``objects``; and, for this
+command only, ``scene: {objects: [...]}`` with objects defined inline as the scenario
+files define them, created for the run and deleted after it, and ``recording``, notes
+that are ignored), then one frame
 a line. Command-line options override the header: ``--model``, ``--skinning``,
 ``--threshold NAME=VALUE`` and ``--object ID[@x,y,z[,qx,qy,qz,qw]]`` (repeatable;
 replaces the header's objects).
@@ -124,6 +127,17 @@ def merged_settings(header: dict[str, Any], args: Any) -> dict[str, Any]:
 # -- local -----------------------------------------------------------------------------
 
 
+def _scene_objects(settings: dict[str, Any]) -> list[dict[str, Any]]:
+    """Objects defined inline by a recording's header (``scene.objects``): specs with
+    ``object_id``, ``primitive`` or ``mesh``, ``friction`` and ``pose``, as the
+    scenario files have them. Popped from ``settings``."""
+    settings.pop("recording", None)  # a recording's own notes (fps, phases, …)
+    scene = settings.pop("scene", None) or {}
+    if not isinstance(scene, dict) or not isinstance(scene.get("objects", []), list):
+        raise ReplayError("expected the header's `scene` to be {objects: [...]}")
+    return list(scene.get("objects", []))
+
+
 def _run_local(
     settings: dict[str, Any], lines: list[str], progress: Callable[[int], None]
 ) -> tuple[list[dict], dict]:
@@ -137,7 +151,10 @@ def _run_local(
     from api.stores import HandCatalog, ObjectCatalog, SqliteStore
     from service.errors import EngineError
     from service.pipeline import Session
+    from service.scenarios import place_object
 
+    settings = dict(settings)
+    inline = _scene_objects(settings)
     try:
         header = ReplayHeader.model_validate(settings)
         body = "\n".join(lines).encode()
@@ -166,7 +183,8 @@ def _run_local(
             thresholds=header.thresholds,
             placements=header.objects,
         )
-        session = Session(scene.model, scene.objects, scene.skinning, scene.thresholds)
+        placed = [*scene.objects, *(place_object(o) for o in inline)]
+        session = Session(scene.model, placed, scene.skinning, scene.thresholds)
         results = []
         for i, frame in enumerate(frames):
             try:
@@ -224,6 +242,13 @@ def _run_remote(
 ) -> tuple[list[dict], dict]:
     client = _Client(base, api_key)
     create = dict(settings)
+    uploaded = []  # inline scene objects, created on the server for this replay
+    for spec in _scene_objects(create):
+        body = {k: spec[k] for k in ("primitive", "mesh", "friction") if k in spec}
+        body["name"] = spec.get("name", spec.get("object_id", "scene object"))
+        made = client.expect(201, "POST", "/v1/objects", json.dumps(body).encode())
+        uploaded.append(made["id"])
+        create.setdefault("objects", []).append({"object_id": made["id"], "pose": spec.get("pose")})
     if "model" not in create and "handedness" not in create:
         try:
             create["handedness"] = json.loads(lines[0])["hand"]["handedness"]
@@ -242,10 +267,11 @@ def _run_remote(
             progress(i + 1)
         summary = client.expect(200, "GET", f"/v1/sessions/{sid}")["summary"]
     finally:
-        try:
-            client.request("DELETE", f"/v1/sessions/{sid}")
-        except ReplayError:
-            pass
+        for path in [f"/v1/sessions/{sid}", *(f"/v1/objects/{oid}" for oid in uploaded)]:
+            try:
+                client.request("DELETE", path)
+            except ReplayError:
+                pass
         client.conn.close()
     return results, summary
 

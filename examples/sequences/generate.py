@@ -4,7 +4,8 @@ The open hand approaches the rod of scenario 10(b) from 8 cm away, closes around
 holds still, carries it 10 cm up while turning 30°, and opens again; 90 frames a
 second of tracked WebXR joint poses (position + orientation per joint), as a headset
 would send them. The first line is a header: the scene (the rod, as in
-``examples/scenarios/10b.json``) and the frame ranges of the phases.
+``examples/scenarios/10b.json``) and, under ``recording``, the frame ranges of the
+phases.
 
 Run ``.venv/bin/python examples/sequences/generate.py`` to remake it.
 """
@@ -73,8 +74,9 @@ def main() -> None:
             frames.append({"timestamp_ms": round(len(frames) * 1000 / FPS, 3),
                            "hand": {"handedness": "right", "joints": joints}})  # fmt: skip
         start += n
-    header = {"scene": {"objects": [rod]}, "fps": FPS, "phases": ranges,
-              "description": __doc__.strip().splitlines()[0]}  # fmt: skip
+    header = {"scene": {"objects": [rod]},
+              "recording": {"fps": FPS, "phases": ranges,
+                            "description": __doc__.strip().splitlines()[0]}}  # fmt: skip
     with open(HERE / "hold-rod.jsonl", "w") as f:
         f.write(json.dumps(header) + "\n")
         for frame in frames:

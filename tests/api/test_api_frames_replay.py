@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from api_support import assert_problem
@@ -187,3 +188,14 @@ def test_object_specs_and_the_table():
             parse_object_spec(bad)
     table = format_summary({"frames": 0, "frames_valid": 0, "events": []})
     assert "frames" in table
+
+
+def test_cli_replays_the_shipped_sequence_with_its_inline_scene(tmp_path, capsys, monkeypatch):
+    """examples/sequences/hold-rod.jsonl defines its rod inline (`scene`) and carries
+    notes (`recording`): the local replay builds the rod and finds both events."""
+    monkeypatch.setenv("CGAHAND_DATA_DIR", str(tmp_path / "none"))
+    recording = Path(__file__).resolve().parents[2] / "examples" / "sequences" / "hold-rod.jsonl"
+    assert main(["replay", str(recording), "--json", "--no-progress"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert [e["event"] for e in summary["events"]] == ["grasp_start", "release"]
+    assert summary["frames"] == len(recording.read_text().splitlines()) - 1

@@ -31,7 +31,7 @@ def _matrix(pose: dict) -> np.ndarray:
 
 def test_free_manipulating_released_at_the_right_frames():
     header, frames = _load()
-    phases = header["phases"]
+    phases = header["recording"]["phases"]
     results, summary = replay(
         default_hand("right"), [place_object(o) for o in header["scene"]["objects"]], frames
     )
