@@ -200,6 +200,14 @@ def main(argv=None) -> None:
                     f"(coal {coal_count}), {len(mine.contacts)} contacts"
                 )
                 ratios = print_table(title, results, anchor="fcl")
+                stages = [collide(collider, x, placed).timings for x in frames * 2]
+                print(
+                    "  ours by stage (median ms): "
+                    + ", ".join(
+                        f"{k} {np.median([t[k] for t in stages]):.2f}"
+                        for k in ("refit", "broad", "narrow", "depth", "near")
+                    )
+                )
                 medians = {r.name: r.median_s for r in results}
                 summary.append((hand_name, obj_name, kind, theirs.shape[0], medians, ratios))
     print("\nSummary (medians, ms; ratio to fcl)")

@@ -21,6 +21,7 @@ from service.collision.distance import (
     nearest_surface_points,
     signed_distances,
     surface_tables,
+    triangle_upper_bounds,
 )
 from service.collision.hand import DEFAULT_HAND_LEAF_SIZE, HandCollider
 from service.collision.narrowphase import (
@@ -33,6 +34,7 @@ from service.collision.spheres import (
     SphereLevel,
     SphereTree,
     SphereTreeRefitter,
+    ball_leaf_pairs,
     build_sphere_tree,
     candidate_triangle_pairs,
     overlapping_leaf_pairs,
@@ -52,6 +54,7 @@ __all__ = [
     "SphereTree",
     "SphereTreeRefitter",
     "TrianglePairIntersections",
+    "ball_leaf_pairs",
     "build_sphere_tree",
     "candidate_triangle_pairs",
     "closest_points_on_triangles",
@@ -64,5 +67,6 @@ __all__ = [
     "signed_distances",
     "spheres_overlap",
     "surface_tables",
+    "triangle_upper_bounds",
     "triangles_intersect",
 ]

@@ -32,16 +32,26 @@ Contact rules, per (hand segment label, object):
   get a :class:`NearSegment` with the smallest vertex–surface distance (an upper bound
   of the true mesh distance, equal to it where a hand vertex is the closest feature).
 
-Broad phase per object: the roots (with the margin) first, then the sphere trees at
-margin 0; the candidate triangle pairs of overlapping leaves are thinned by each hand
-triangle's ball against the object triangle's ball and plane (exact: a ball holds its
-triangle) before the narrow phase.
+Broad phase per object: the roots (with the margin) first; then the hand's leaves
+against the object's root sphere (these also bound the vertices that can come within
+the margin); then every hand triangle of the leaves that reach it descends the
+object's tree (:func:`~service.collision.spheres.ball_leaf_pairs`) as a ball with the
+slab of its plane, meeting each node's sphere and, near the leaves, the node's own slab
+(:class:`~service.collision.distance.SurfaceTables`); the object triangles of the
+leaves reached are kept when the triangle balls overlap, the hand ball reaches the
+object triangle's plane and the object ball the hand triangle's slab. Every test only
+drops pairs that cannot touch (a ball or a slab holds its triangle), so the narrow
+phase decides exactly the pairs it would decide on all pairs: the results are those of
+an all-pairs test.
 
-Depths are found without a signed distance for every candidate vertex: a cheap
-greedy upper bound ``u(v)`` of each vertex's distance comes first, then rounds of exact
-queries on each label's candidates with the largest ``u`` (4, 8, 16, ... per label); a
-candidate with ``u(v)`` not above the label's best verified depth cannot change it
-and is dropped.
+Depths are found without a signed distance for every candidate vertex: an upper bound
+``u(v)`` of each vertex's distance comes first, then rounds of exact queries on each
+label's candidates with the largest ``u`` (4, then all whose ``u`` still reaches the
+label's verified depth); a candidate with ``u(v)`` below it cannot change the depth.
+``u(v)`` is the distance to the vertex's nearest object triangle of an earlier frame,
+which the collider remembers per object (while the vertex stays within 1 cm of where it
+was), else a greedy descent. Bounds only prune searches, so no result depends on the
+memory (ties are broken by vertex id, as in one exact pass over all candidates).
 """
 
 from __future__ import annotations
@@ -52,14 +62,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.collision.distance import (
-    greedy_upper_bounds,
+    _greedy,
     nearest_surface_points,
     signed_distances,
     surface_tables,
+    triangle_upper_bounds,
 )
 from service.collision.hand import HandCollider
-from service.collision.narrowphase import triangles_intersect
-from service.collision.spheres import candidate_triangle_pairs, overlapping_leaf_pairs
+from service.collision.narrowphase import _cross_rows, _dot_rows, _intersect_rows
+from service.collision.spheres import ball_leaf_pairs
 from service.errors import InvalidInput
 
 __all__ = ["DEFAULT_MARGIN", "CollisionResult", "Contact", "NearSegment", "collide"]
@@ -175,18 +186,30 @@ def _pose(pose) -> tuple[np.ndarray, np.ndarray]:
 def _group_starts(sorted_ids: np.ndarray) -> np.ndarray:
     change = np.ones(sorted_ids.shape[0], dtype=bool)
     change[1:] = sorted_ids[1:] != sorted_ids[:-1]
-    return np.flatnonzero(change)
+    return change.nonzero()[0]
 
 
-_ONE_PASS = 96  # up to this many candidate vertices, one exact pass beats the rounds
+_ONE_PASS = 32  # up to this many candidate vertices, one exact pass beats the rounds
+#: A vertex's remembered nearest triangle bounds its distance while the vertex stays
+#: this close (object frame, metres) to where it was when that triangle was found.
+_MEMORY_REACH = 0.01
 
 
 class _Depths:
-    """Exact signed distances of the few vertices needed for per-label depths."""
+    """Exact signed distances of the few vertices needed for per-label depths.
 
-    def __init__(self, hand: HandCollider, obj, local: np.ndarray, candidates: np.ndarray):
+    Upper bounds of the distances come from ``memory``, each vertex's nearest object
+    triangle when it was last computed (the collider keeps it between frames), or a
+    greedy descent for vertices never computed. Bounds only prune the searches: the
+    depths, the deepest vertices (the lowest vertex id on ties) and the distances are
+    the same whatever the memory holds.
+    """
+
+    def __init__(self, hand: HandCollider, obj, local, candidates, memory):
         self.obj = obj
+        self.tables = surface_tables(obj)
         self.local = local
+        self.memory = memory
         n_v = local.shape[0]
         self.signed = np.full(n_v, np.nan)
         self.closest = np.zeros((n_v, 3))
@@ -196,40 +219,70 @@ class _Depths:
         rows = hand.label_vertex[candidates[hand.label_vertex[:, 1]]]
         if not rows.shape[0]:
             return
-        ids = np.flatnonzero(candidates)
+        ids = candidates.nonzero()[0]
         if ids.shape[0] <= _ONE_PASS:
-            self._exact(ids, None)
+            self._exact(ids, self.bounds(ids))
             self._update(rows)
             return
         bound = np.zeros(n_v)
-        bound[ids] = greedy_upper_bounds(obj.tree, surface_tables(obj), local[ids])
+        bound[ids] = self.bounds(ids)
         self._rounds(rows, bound)
+
+    def bounds(self, ids: np.ndarray) -> np.ndarray:
+        """(n,) upper bounds of the distances of vertices ``ids``.
+
+        The distance to the remembered triangle where the vertex moved less than
+        :data:`_MEMORY_REACH` since (so the bound is off by at most twice that), a
+        greedy descent elsewhere.
+        """
+        triangles, where = self.memory
+        last = triangles.take(ids)
+        points = self.local.take(ids, axis=0)
+        moved = points - where.take(ids, axis=0)
+        known = (last >= 0) & (_sq(moved) <= _MEMORY_REACH * _MEMORY_REACH)
+        if known.all():
+            return triangle_upper_bounds(self.tables, points, last)
+        bound = np.empty(ids.shape[0])
+        if known.any():
+            bound[known] = triangle_upper_bounds(self.tables, points[known], last[known])
+        fresh = ~known
+        bound[fresh], triangles[ids[fresh]] = _greedy(self.obj.tree, self.tables, points[fresh])
+        where[ids[fresh]] = points[fresh]
+        return bound
+
+    def remember(self, ids: np.ndarray, triangles: np.ndarray) -> None:
+        """Vertices ``ids`` are nearest to ``triangles`` (-1: keep what is known)."""
+        found = triangles >= 0
+        ids = ids[found]
+        self.memory[0][ids] = triangles[found]
+        self.memory[1][ids] = self.local[ids]
 
     def _exact(self, query: np.ndarray, upper) -> None:
         sd = signed_distances(self.obj, self.local[query], upper=upper)
         self.signed[query] = sd.distance
         self.closest[query] = sd.closest
         self.normal[query] = sd.normal
+        self.remember(query, sd.triangle)
 
     def _update(self, rows: np.ndarray) -> None:
+        """Per label, the largest depth over the vertices computed so far."""
         label, vertex = rows[:, 0], rows[:, 1]
         inside = self.signed[vertex] < 0  # NaN (not computed) compares False
         if not inside.any():
             return
         lab_in, ver_in = label[inside], vertex[inside]
         reach = -self.signed[ver_in]
-        order = np.lexsort((-reach, lab_in))
+        order = np.lexsort((-reach, lab_in))  # rows are sorted by vertex within a label
         first = order[_group_starts(lab_in[order])]
-        better = reach[first] > self.depth[lab_in[first]]
-        self.depth[lab_in[first][better]] = reach[first][better]
-        self.deepest[lab_in[first][better]] = ver_in[first][better]
+        self.depth[lab_in[first]] = reach[first]
+        self.deepest[lab_in[first]] = ver_in[first]
 
     def _rounds(self, rows: np.ndarray, bound: np.ndarray) -> None:
         """Round 1: each label's 4 candidates with the largest bound; round 2: the rest
-        whose bound still exceeds the label's verified depth."""
+        whose bound still reaches the label's verified depth."""
         label, vertex = rows[:, 0], rows[:, 1]
         for per_label in (4, None):
-            todo = (bound[vertex] > self.depth[label]) & np.isnan(self.signed[vertex])
+            todo = (bound[vertex] >= self.depth[label]) & np.isnan(self.signed[vertex])
             if not todo.any():
                 return
             lab, ver = label[todo], vertex[todo]
@@ -260,9 +313,10 @@ def _label_points(hand, pairs, segments, normals_obj):
     return labels[starts], counts, mid[best], normals_obj[obj_tri[best]]
 
 
-def _object_frame_contacts(hand, obj, local, pairs, segments):
-    """Contacts of one object as ``(label, point, normal, depth, count)``, object frame."""
-    candidates = _near_object(obj, local, 0.0)
+def _object_frame_contacts(hand, obj, local, pairs, segments, memory, subset):
+    """Contacts of one object as ``(label, point, normal, depth, count)``, object frame,
+    and the :class:`_Depths` computed on the way."""
+    candidates = _near_object(obj, local, 0.0, subset)
     if not obj.watertight:  # only labels that cut the surface can have a depth
         cutting = np.zeros(hand.n_labels, dtype=bool)
         cutting[hand.face_labels[pairs[:, 0]]] = True
@@ -270,7 +324,7 @@ def _object_frame_contacts(hand, obj, local, pairs, segments):
         lv = hand.label_vertex
         keep[lv[cutting[lv[:, 0]], 1]] = True
         candidates &= keep
-    depths = _Depths(hand, obj, local, candidates)
+    depths = _Depths(hand, obj, local, candidates, memory)
     found = []
     with_pairs = np.zeros(hand.n_labels, dtype=bool)
     if pairs.shape[0]:
@@ -279,22 +333,27 @@ def _object_frame_contacts(hand, obj, local, pairs, segments):
         for lab, count, point, normal in zip(labels, counts, points, normals, strict=True):
             found.append((int(lab), point, normal, float(depths.depth[lab]), int(count)))
     if obj.watertight:
-        for lab in np.flatnonzero((depths.depth > 0) & ~with_pairs):
+        for lab in ((depths.depth > 0) & ~with_pairs).nonzero()[0]:
             v = depths.deepest[lab]
             found.append(
                 (int(lab), depths.closest[v], depths.normal[v], float(depths.depth[lab]), 0)
             )
     found.sort(key=lambda item: item[0])
-    return found
+    return found, depths
 
 
-def _near_object(obj, local: np.ndarray, margin: float) -> np.ndarray:
-    """(V,) whether each vertex is in the object's box and root sphere, grown by margin."""
+def _near_object(obj, local: np.ndarray, margin: float, subset: np.ndarray) -> np.ndarray:
+    """(V,) whether each vertex is in the object's box and root sphere, grown by margin.
+
+    Only the vertices ``subset`` are tested (the others are known to be out).
+    """
     lo, hi = obj.bounds[0] - margin, obj.bounds[1] + margin
-    gap = local - obj.tree.centers[0]
+    points = local.take(subset, axis=0)
+    gap = points - obj.tree.centers[0]
     reach = obj.tree.radii[0] + margin
-    x, y, z = local[:, 0], local[:, 1], local[:, 2]
-    return (
+    x, y, z = points[:, 0], points[:, 1], points[:, 2]
+    inside = np.zeros(local.shape[0], dtype=bool)
+    inside[subset] = (
         (x >= lo[0])
         & (x <= hi[0])
         & (y >= lo[1])
@@ -303,27 +362,48 @@ def _near_object(obj, local: np.ndarray, margin: float) -> np.ndarray:
         & (z <= hi[2])
         & (_sq(gap) <= reach * reach)
     )
+    return inside
 
 
-def _near_segments(hand, obj, local, touching, margin):
-    """Labels not touching within ``margin``: ``(label, distance, vertex, closest)``."""
+def _near_segments(hand, obj, local, touching, margin, depths, subset):
+    """Labels not touching within ``margin``: ``(label, distance, vertex, closest)``.
+
+    Vertices whose distance ``depths`` already knows reuse it; the others get one
+    search for all, each bounded by its remembered nearest triangle and by the best
+    bound of its labels: a vertex farther than every vertex's bound of each of its
+    labels cannot be the nearest of any, so only the vertices that can be are found
+    exactly (ties included), the others may come back not found or farther.
+    """
     if touching.all():
         return []
     lv = hand.label_vertex
-    close = _near_object(obj, local, margin)
+    close = _near_object(obj, local, margin, subset)
     rows = lv[close[lv[:, 1]] & ~touching[lv[:, 0]]]
     if not rows.shape[0]:
         return []
     ids = np.unique(rows[:, 1])
-    # the margin is itself an upper bound of every distance that matters here
-    _, cp, dist, _ = nearest_surface_points(
-        obj.tree,
-        surface_tables(obj),
-        local[ids],
-        max_distance=margin,
-        upper=np.full(ids.shape[0], margin),
-    )
     slot = np.searchsorted(ids, rows[:, 1])
+    known = depths.signed.take(ids)
+    done = ~np.isnan(known)
+    dist = np.abs(known)
+    dist[dist > margin] = np.inf
+    cp = depths.closest.take(ids, axis=0)
+    todo = (~done).nonzero()[0]
+    if todo.shape[0]:
+        query = ids[todo]
+        bound = dist.copy()
+        bound[todo] = depths.bounds(query)
+        # rows are sorted by label: each label's best bound, then per vertex the
+        # largest over its labels (a vertex on a border belongs to two)
+        starts = _group_starts(rows[:, 0])
+        best = np.minimum.reduceat(bound.take(slot), starts)
+        reach = np.zeros(ids.shape[0])
+        np.maximum.at(reach, slot, np.repeat(best, np.diff(np.append(starts, slot.shape[0]))))
+        upper = np.minimum(np.minimum(bound.take(todo), reach.take(todo)), margin)
+        tri, cp[todo], dist[todo], _ = nearest_surface_points(
+            obj.tree, depths.tables, local[query], max_distance=margin, upper=upper
+        )
+        depths.remember(query, tri)
     d = dist[slot]
     ok = np.isfinite(d)
     rows, d, slot = rows[ok], d[ok], slot[ok]
@@ -337,15 +417,102 @@ def _near_segments(hand, obj, local, touching, margin):
     ]
 
 
-def _triangle_balls(vertices: np.ndarray, corners: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Balls around triangles: centroids (F, 3) and radii (F,), padded for rounding.
+def _near_leaves(leaves, obj, rotation, shift, margin):
+    """The hand's leaves (compute order) whose spheres come within ``margin`` of the
+    object's root sphere, and those that reach it (world frame, padded for rounding)."""
+    centers, radii = leaves
+    gap = centers - (rotation @ obj.tree.centers[0] + shift)[:, None]
+    d2 = gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2]
+    reach = (radii + (obj.tree.radii[0] + margin)) * (1.0 + 1e-12) + 1e-15
+    near = (d2 <= reach * reach).nonzero()[0]
+    reach = (radii.take(near) + obj.tree.radii[0]) * (1.0 + 1e-12) + 1e-15
+    return near, near[d2.take(near) <= reach * reach]
 
-    ``corners`` are the three (F,) vertex-id columns of the faces.
+
+def _hand_triangles(hand, touching_leaves, obj, local):
+    """The hand triangles that may reach the object, with their balls and slabs.
+
+    The triangles of the hand leaves that reach the object's root sphere: ball
+    (centroid, largest corner distance, padded for rounding), against the root sphere
+    and the object's box (object frame), and the slab of the triangle's plane (unit
+    normal through the centroid, half-thickness the largest corner height: the
+    rounding of the plane). Arrays on coordinate rows: ``corners`` (3, 3, n),
+    ``center`` and ``normal`` (3, n).
     """
-    a, b, c = (np.take(vertices, k, axis=0) for k in corners)
-    centers = (a + b + c) / 3.0
-    r2 = np.maximum(np.maximum(_sq(a - centers), _sq(b - centers)), _sq(c - centers))
-    return centers, np.sqrt(r2) * (1.0 + 1e-12) + 1e-15
+    tris = hand._leaf_triangles_compute.take(touching_leaves, axis=0).ravel()
+    tris = tris[tris >= 0]
+    corners = local.T.take(hand._face_rows.take(tris, axis=1), axis=1)
+    center = corners[:, 0] + corners[:, 1]
+    center += corners[:, 2]
+    center /= 3.0
+    offset = corners - center[:, None, :]
+    r2 = _dot_rows(offset, offset)
+    radius = np.sqrt(np.maximum(np.maximum(r2[0], r2[1]), r2[2])) * (1.0 + 1e-12) + 1e-15
+    lo, hi = obj.bounds
+    out = np.maximum(np.maximum(lo[:, None] - center, center - hi[:, None]), 0.0)
+    gap = center - obj.tree.centers[0][:, None]
+    reach = radius + obj.tree.radii[0]
+    ok = (_dot_rows(out, out) <= radius * radius) & (_dot_rows(gap, gap) <= reach * reach)
+    keep = ok.nonzero()[0]
+    tris, radius = tris.take(keep), radius.take(keep)
+    corners, center, offset = (
+        corners.take(keep, axis=2),
+        center.take(keep, axis=1),
+        offset.take(keep, axis=2),
+    )
+    normal = _cross_rows(offset[:, 1] - offset[:, 0], offset[:, 2] - offset[:, 0])
+    length = np.sqrt(_dot_rows(normal, normal))
+    normal /= np.where(length > 0.0, length, 1.0)
+    height = np.abs(_dot_rows(offset, normal[:, None, :]))
+    height = np.maximum(np.maximum(height[0], height[1]), height[2])
+    return tris, corners, center, radius, normal, height * (1.0 + 1e-9) + 1e-15
+
+
+def _candidates(hand, touching_leaves, obj, local):
+    """Hand–object triangle pairs that may intersect (a superset of the hits).
+
+    The hand triangles near the object (:func:`_hand_triangles`) descend the object's
+    tree (:func:`ball_leaf_pairs`: sphere against sphere, and the node against the
+    hand triangle's slab); each pair with an object leaf gives the leaf's triangles,
+    kept when the two triangle balls overlap, the hand ball reaches the object
+    triangle's plane and the object ball reaches the hand triangle's slab. Each test
+    only drops pairs that cannot touch (a ball or a slab holds its triangle).
+
+    Returns ``(P, 2)`` pairs ``(hand triangle, object triangle)`` and the hand
+    triangle's corners of each, (3, 3, P) coordinate rows.
+    """
+    tris, corners, center, radius, normal, thickness = _hand_triangles(
+        hand, touching_leaves, obj, local
+    )
+    if not tris.shape[0]:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros((3, 3, 0))
+    tables = surface_tables(obj)
+    ball, leaf = ball_leaf_pairs(
+        obj.tree,
+        center.T,
+        radius,
+        normal.T,
+        thickness,
+        (tables.node_normal_columns, tables.node_thickness),
+    )
+    width = tables.leaf_triangles.shape[1]
+    co = tables.leaf_triangles.take(leaf, axis=0).ravel()
+    ball = ball.repeat(width)
+    real = (co >= 0).nonzero()[0]
+    co, ball = co.take(real), ball.take(real)
+    hc = center.take(ball, axis=1)
+    rh = radius.take(ball)
+    ro = tables.radii.take(co)
+    gap = tables.center_columns.take(co, axis=1)
+    gap -= hc
+    reach = rh + ro
+    lift = np.abs(_dot_rows(hc, tables.normal_columns.take(co, axis=1)) - obj.face_offsets.take(co))
+    side = np.abs(_dot_rows(gap, normal.take(ball, axis=1)))
+    ok = (_dot_rows(gap, gap) <= reach * reach) & (lift <= rh)
+    ok &= side <= ro * (1.0 + 1e-12) + 1e-15 + thickness.take(ball)
+    keep = ok.nonzero()[0]
+    ball = ball.take(keep)
+    return np.stack([tris.take(ball), co.take(keep)], axis=1), corners.take(ball, axis=2)
 
 
 def _sq(v: np.ndarray) -> np.ndarray:
@@ -379,12 +546,12 @@ def collide(
     if not np.isfinite(margin) or margin < 0.0:
         raise InvalidInput(f"expected `margin` to be a finite number >= 0, got {margin}")
     vertices = np.asarray(vertices, dtype=np.float64)
-    tree = hand.refit(vertices)
+    leaf_centers, leaf_radii, root_center, root_radius = hand._refitter.leaves_and_root(vertices)
     timings = dict.fromkeys(("refit", "broad", "narrow", "depth", "near"), 0.0)
     t_last = time.perf_counter()
     timings["refit"] = t_last - t_start
     contacts, near, all_pairs, all_segments = [], [], [], []
-    balls = None
+    seen = []  # the objects so far (one memory per placement of an object)
 
     def lap(name):
         nonlocal t_last
@@ -400,49 +567,40 @@ def collide(
         rotation, shift = _pose(pose)
         all_pairs.append(np.zeros((0, 2), dtype=np.int64))
         all_segments.append(np.zeros((0, 2, 3)))
-        gap = rotation @ obj.tree.centers[0] + shift - tree.centers[0]
-        if np.sqrt(gap @ gap) > tree.radii[0] + obj.tree.radii[0] + margin:
+        gap = rotation @ obj.tree.centers[0] + shift - root_center
+        if np.sqrt(gap @ gap) > root_radius + obj.tree.radii[0] + margin:
             lap("broad")
             continue  # roots apart: nothing within the margin
         local = (vertices - shift) @ rotation
-        leaf_pairs = overlapping_leaf_pairs(tree, obj.tree, pose, 0.0)
+        near_leaves, touching_leaves = _near_leaves(
+            (leaf_centers, leaf_radii), obj, rotation, shift, margin
+        )
+        # the only vertices that can be within the margin of the object
+        subset = np.unique(hand._leaf_vertices_compute.take(near_leaves, axis=1))
+        candidates, corners = _candidates(hand, touching_leaves, obj, local)
         lap("broad")
         pairs = np.zeros((0, 2), dtype=np.int64)
         segments = np.zeros((0, 2, 3))
-        if leaf_pairs.shape[0]:
-            candidates = candidate_triangle_pairs(tree, obj.tree, leaf_pairs=leaf_pairs)
-            if balls is None:
-                balls = _triangle_balls(vertices, hand.corner_columns)
+        if candidates.shape[0]:
             tables = surface_tables(obj)
-            # triangle balls: the hand's against the object's, and against its plane
-            ch, co = candidates[:, 0], candidates[:, 1]
-            hc = (np.take(balls[0], ch, axis=0) - shift) @ rotation
-            rh = np.take(balls[1], ch)
-            gap = hc - np.take(tables.centers, co, axis=0)
-            reach = rh + np.take(tables.radii, co)
-            height = np.einsum("ij,ij->i", hc, np.take(obj.face_normals, co, axis=0))
-            height -= np.take(obj.face_offsets, co)
-            keep = np.flatnonzero((_sq(gap) <= reach * reach) & (np.abs(height) <= rh))
-            candidates = np.take(candidates, keep, axis=0)
-            lap("broad")
-            result = triangles_intersect(
-                local,
-                hand.faces,
-                obj.vertices,
-                obj.faces,
-                candidates,
-                normals_b=obj.face_normals,
-                offsets_b=obj.face_offsets,
+            result = _intersect_rows(
+                corners,
+                tables.triangle_rows,
+                candidates[:, 1],
+                tables.normal_columns,
+                obj.face_offsets,
             )
             pairs, segments = candidates[result.hit], result.segment[result.hit]
             order = np.lexsort((pairs[:, 1], pairs[:, 0]))
             pairs, segments = pairs[order], segments[order]
             lap("narrow")
-        found = _object_frame_contacts(hand, obj, local, pairs, segments)
+        memory = hand._nearest_memory(obj, seen.count(obj))
+        seen.append(obj)
+        found, depths = _object_frame_contacts(hand, obj, local, pairs, segments, memory, subset)
         lap("depth")
         touching = np.zeros(hand.n_labels, dtype=bool)
         touching[[item[0] for item in found]] = True
-        close = _near_segments(hand, obj, local, touching, margin)
+        close = _near_segments(hand, obj, local, touching, margin, depths, subset)
         for lab, point, normal, depth, count in found:
             finger, segment = hand.finger_segment(lab)
             contacts.append(

@@ -5,11 +5,16 @@
   Collision Detection*, 5.1.5: Voronoi regions from six dot products).
 * :func:`nearest_surface_points`: nearest triangle of a mesh for many points, by a
   branch-and-bound over the mesh's :class:`~service.collision.spheres.SphereTree`, level
-  by level for all points at once. A node is dropped when its sphere's lower bound
-  ``|p − c| − r`` exceeds the point's best upper bound ``min |p − c'| + r'`` so far (any
-  triangle below a node lies inside its sphere, so both bounds are valid); at the
-  leaves the exact point–triangle distances decide. Exact: ties aside, it returns the
-  same triangle as a brute-force search.
+  by level for all points at once. A node is dropped when a lower bound of the
+  distance to anything below it exceeds the point's upper bound (given, e.g. the
+  distance to the point's nearest triangle of the previous frame, or a greedy
+  descent; tightened at the leaves by ``|p − c| + r``): ``|p − c| − r`` for a node's
+  sphere, and on the two deepest levels and for the triangles the distance to the
+  node's (triangle's) slab-and-disc, its plane thickened by its triangles' heights and
+  cut to its reach within the plane, much tighter on a smooth surface. At the end the
+  exact point–triangle distances decide. Exact: it returns the same triangle as a
+  brute-force search (the first nearest in the tree's order on ties), whatever the
+  bounds.
 * :func:`signed_distances`: sign from the angle-weighted pseudo-normal of the closest
   feature (Bærentzen & Aanæs, "Signed distance computation using the angle weighted
   pseudonormal", IEEE TVCG 2005): face normal on a face, the sum of the two adjacent
@@ -19,8 +24,10 @@
   side of the nearest piece of surface the point is.
 
 Per-object tables (triangle corners, the ``(F, 7, 3)`` pseudo-normal table, the
-padded leaf table) are computed once per :class:`~service.objects.ObjectModel` and
-cached (weakly keyed by the object).
+padded leaf table, triangle and node slabs) are computed once per
+:class:`~service.objects.ObjectModel` and cached (weakly keyed by the object). The
+kernels work on coordinate rows, ``(3, ..., N)`` arrays, with dot products summed in
+einsum's order: the bits of the plain ``(N, 3)`` formulation, several times faster.
 """
 
 from __future__ import annotations
@@ -31,8 +38,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from service.collision.narrowphase import _cross
-from service.collision.spheres import SphereTree
+from service.collision.narrowphase import _cross_rows, _dot_rows
+from service.collision.spheres import _START_NODES, SphereTree, _center_columns
 from service.errors import InvalidInput
 
 __all__ = [
@@ -44,6 +51,7 @@ __all__ = [
     "nearest_surface_points",
     "signed_distances",
     "surface_tables",
+    "triangle_upper_bounds",
 ]
 
 #: Feature codes of :func:`closest_points_on_triangles`: 0 face interior, 1–3 vertex
@@ -73,31 +81,49 @@ def closest_points_on_triangles(points, triangles) -> tuple[np.ndarray, np.ndarr
     """
     p = np.asarray(points, dtype=np.float64)
     v = np.asarray(triangles, dtype=np.float64)
-    n_rows = p.shape[0]
+    closest, feature = _closest_rows(
+        np.ascontiguousarray(p.T), np.ascontiguousarray(v.transpose(2, 1, 0))
+    )
+    return np.ascontiguousarray(closest.T), feature
+
+
+def _closest_rows(p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`closest_points_on_triangles` on coordinate rows: ``p`` (3, N), ``v``
+    (3 coordinates, 3 corners, N); returns ``closest`` (3, N) and ``feature`` (N,).
+
+    Whole-row ufunc calls instead of einsum over short axes, the dot products summed
+    in einsum's order (:func:`~service.collision.narrowphase._dot_rows`): the same
+    bits as the (N, 3, 3) formulation.
+    """
+    n = p.shape[1]
     e = v[:, _NEXT] - v
     w = p[:, None, :] - v
-    ee = np.einsum("nkj,nkj->nk", e, e)
-    t = np.einsum("nkj,nkj->nk", w, e) / np.where(ee > 0, ee, 1.0)
+    ee = _dot_rows(e, e)
+    t = _dot_rows(w, e)
+    t /= np.where(ee > 0, ee, 1.0)
     np.clip(t, 0.0, 1.0, out=t)
-    q = v + t[:, :, None] * e
+    q = t * e
+    q += v
     dq = p[:, None, :] - q
-    d2 = np.einsum("nkj,nkj->nk", dq, dq)
+    d2 = _dot_rows(dq, dq)
     # argmin over the three edges, explicitly (first one on ties)
-    k = np.where(d2[:, 1] < d2[:, 0], 1, 0)
-    k = np.where(d2[:, 2] < np.minimum(d2[:, 0], d2[:, 1]), 2, k)
-    flat = np.arange(n_rows) * 3 + k
-    tk = np.take(t, flat)
+    k = (d2[1] < d2[0]).astype(np.int64)
+    k[d2[2] < np.minimum(d2[0], d2[1])] = 2
+    flat = k * n
+    flat += np.arange(n)
+    tk = t.take(flat)
     feature = np.where(tk <= 0.0, 1 + k, np.where(tk >= 1.0, 1 + _NEXT[k], 4 + k))
-    closest = np.take(q.reshape(-1, 3), flat, axis=0)
-    normal = _cross(e[:, 0], -e[:, 2])
-    nn = np.einsum("nj,nj->n", normal, normal)
-    orient = np.einsum("nkj,nj->nk", _cross(e, w), normal)
-    inside = (orient[:, 0] >= 0) & (orient[:, 1] >= 0) & (orient[:, 2] >= 0) & (nn > 0)
-    if inside.any():
-        lift = np.einsum("nj,nj->n", w[inside, 0], normal[inside]) / nn[inside]
-        closest[inside] = p[inside] - lift[:, None] * normal[inside]
+    closest = q.reshape(3, 3 * n).take(flat, axis=1)
+    normal = _cross_rows(e[:, 0], -e[:, 2])
+    nn = _dot_rows(normal, normal)
+    orient = _dot_rows(_cross_rows(e, w), normal[:, None, :])
+    inside = ((orient[0] >= 0) & (orient[1] >= 0) & (orient[2] >= 0) & (nn > 0)).nonzero()[0]
+    if inside.shape[0]:
+        normal = normal.take(inside, axis=1)
+        lift = _dot_rows(w[:, 0].take(inside, axis=1), normal) / nn.take(inside)
+        closest[:, inside] = p.take(inside, axis=1) - lift * normal
         feature[inside] = FACE
-    return closest, feature.astype(np.int64)
+    return closest, feature
 
 
 @dataclass(frozen=True, eq=False)
@@ -108,6 +134,8 @@ class SurfaceTables:
     ----------
     triangles : (F, 3, 3) float64
         Corner positions.
+    triangle_rows : (3, 3, F) float64
+        The same as (3 coordinates, 3 corners, F).
     pseudo_normals : (F, 7, 3) float64
         Unit pseudo-normal of each feature of each face, indexed by the feature codes of
         :func:`closest_points_on_triangles`: face, vertices ``v0..v2`` (angle-weighted),
@@ -118,13 +146,41 @@ class SurfaceTables:
         Centre of each triangle's bounding box.
     radii : (F,) float64
         Largest distance from that centre to a corner (a ball around the triangle).
+    center_columns : (3, F) float64
+        ``centers`` as contiguous coordinate rows.
+    centroid_columns : (3, F) float64
+        Triangle centroids, coordinate rows.
+    normal_columns : (3, F) float64
+        Unit face normals, coordinate rows.
+    disc_radii : (F,) float64
+        Largest distance from the centroid to a corner, padded for rounding: the
+        triangle lies in the disc of this radius around its centroid in its plane.
+    thickness : (F,) float64
+        Largest corner height over the plane through the centroid (rounding only).
+    node_normal_columns : (3, N) float64
+        Per node of the tree, the unit area-weighted mean normal of its triangles
+        (zero where they cancel), coordinate rows.
+    node_thickness : (N,) float64
+        Largest height of a corner below the node over the plane through the node's
+        centre with that normal, padded: the node's triangles lie in that slab.
+    node_disc : (N,) float64
+        Largest distance of such a corner from the centre within that plane, padded.
     """
 
     triangles: np.ndarray
+    triangle_rows: np.ndarray
     pseudo_normals: np.ndarray
     leaf_triangles: np.ndarray
     centers: np.ndarray
     radii: np.ndarray
+    center_columns: np.ndarray
+    centroid_columns: np.ndarray
+    normal_columns: np.ndarray
+    disc_radii: np.ndarray
+    thickness: np.ndarray
+    node_normal_columns: np.ndarray
+    node_thickness: np.ndarray
+    node_disc: np.ndarray
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -165,10 +221,60 @@ def _build_tables(vertices, faces, face_normals, tree: SphereTree) -> SurfaceTab
     leaf = np.where(slot < counts[:, None], tree.tri_order[index], -1)
     centers = 0.5 * (tri.min(axis=1) + tri.max(axis=1))
     radii = np.linalg.norm(tri - centers[:, None, :], axis=2).max(axis=1)
-    arrays = (tri, table, leaf, centers, radii)
+    centroid = tri.mean(axis=1)
+    offset = tri - centroid[:, None, :]
+    disc = np.sqrt(np.einsum("fkj,fkj->fk", offset, offset).max(axis=1)) * (1.0 + 1e-12) + 1e-15
+    height = np.abs(np.einsum("fkj,fj->fk", offset, face_normals)).max(axis=1)
+    arrays = (
+        tri,
+        np.ascontiguousarray(tri.transpose(2, 1, 0)),
+        table,
+        leaf,
+        centers,
+        radii,
+        np.ascontiguousarray(centers.T),
+        np.ascontiguousarray(centroid.T),
+        np.ascontiguousarray(face_normals.T),
+        disc,
+        height * (1.0 + 1e-9) + 1e-15,
+        *_node_slabs(tri, face_normals, tree),
+    )
     for array in arrays:
         array.flags.writeable = False
     return SurfaceTables(*arrays)
+
+
+def _node_slabs(tri: np.ndarray, face_normals: np.ndarray, tree: SphereTree):
+    """Per node: mean normal, slab half-thickness and disc radius (see SurfaceTables)."""
+    n_nodes, n_leaves = tree.n_nodes, tree.n_leaves
+    normals = np.zeros((n_nodes, 3))
+    thickness = np.zeros(n_nodes)
+    disc = np.zeros(n_nodes)
+    corners = tri[tree.tri_order]  # leaf by leaf: every node owns a contiguous run
+    area = np.linalg.norm(
+        np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1
+    )
+    weighted = face_normals[tree.tri_order] * area[:, None]
+    ls = tree.level_start
+    for level in range(tree.depth):
+        a, b = int(ls[level]), int(ls[level + 1])
+        per = n_leaves // (b - a)  # leaves below each node of the level
+        starts = tree.leaf_tri_start[::per]
+        owner = np.repeat(np.arange(b - a), np.diff(np.append(starts, corners.shape[0])))
+        n = np.add.reduceat(weighted, starts, axis=0)
+        n = _unit(n)
+        offset = corners - tree.centers[a:b][owner][:, None, :]
+        height = np.einsum("fkj,fj->fk", offset, n[owner])
+        flat = offset - height[:, :, None] * n[owner][:, None, :]
+        normals[a:b] = n
+        thickness[a:b] = np.maximum.reduceat(np.abs(height).max(axis=1), starts)
+        disc[a:b] = np.maximum.reduceat(np.linalg.norm(flat, axis=2).max(axis=1), starts)
+    pad = 1e-12 * (tree.radii + 1e-3)
+    return (
+        np.ascontiguousarray(normals.T),
+        thickness * (1.0 + 1e-9) + pad + 1e-15,
+        disc * (1.0 + 1e-9) + pad + 1e-15,
+    )
 
 
 _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -187,7 +293,7 @@ def _group_starts(sorted_ids: np.ndarray) -> np.ndarray:
     change = np.empty(sorted_ids.shape[0], dtype=bool)
     change[:1] = True
     np.not_equal(sorted_ids[1:], sorted_ids[:-1], out=change[1:])
-    return np.flatnonzero(change)
+    return change.nonzero()[0]
 
 
 def greedy_upper_bounds(tree: SphereTree, tables: SurfaceTables, points) -> np.ndarray:
@@ -197,26 +303,106 @@ def greedy_upper_bounds(tree: SphereTree, tables: SurfaceTables, points) -> np.n
     distance to the reached leaf's triangles is an upper bound of the true one, and
     usually equal to it, which makes the branch and bound prune hard from the root on.
     """
+    return _greedy(tree, tables, np.asarray(points, dtype=np.float64))[0]
+
+
+def _greedy(tree: SphereTree, tables: SurfaceTables, points: np.ndarray):
+    """:func:`greedy_upper_bounds` and the triangle that gives each bound."""
     n = points.shape[0]
+    q = np.ascontiguousarray(points.T)
+    xyz = _center_columns(tree)
     ni = np.zeros(n, dtype=np.int64)
     rows = np.arange(n)
     for _ in range(tree.depth - 1):
         k = int(tree.child_count[ni[0]])
-        children = np.take(tree.child_start, ni)[:, None] + np.arange(k)
-        diff = points[:, None, :] - np.take(tree.centers, children, axis=0)
-        d2 = np.einsum("ijk,ijk->ij", diff, diff)
-        ni = np.take(children.ravel(), rows * k + np.argmin(d2, axis=1))
-    tris = np.take(tables.leaf_triangles, ni - tree.level_start[-2], axis=0)
+        children = tree.child_start.take(ni)[:, None] + np.arange(k)
+        diff = xyz.take(children, axis=1)
+        diff -= q[:, :, None]
+        diff *= diff
+        d2 = diff[0]
+        d2 += diff[1]
+        d2 += diff[2]
+        ni = children.take(rows * k + np.argmin(d2, axis=1))
+    tris = tables.leaf_triangles.take(ni - tree.level_start[-2], axis=0)
     tris = np.where(tris >= 0, tris, tris[:, :1])  # padding repeats the first triangle
     width = tris.shape[1]
-    repeated = np.repeat(points, width, axis=0)
-    cp, _ = closest_points_on_triangles(repeated, np.take(tables.triangles, tris.ravel(), axis=0))
-    diff = repeated - cp
-    d2 = np.einsum("ij,ij->i", diff, diff).reshape(n, width)
-    best = d2[:, 0]
-    for j in range(1, width):
-        best = np.minimum(best, d2[:, j])
-    return np.sqrt(best) * (1.0 + 1e-12) + 1e-15
+    repeated = q.repeat(width, axis=1)
+    cp, _ = _closest_rows(repeated, tables.triangle_rows.take(tris.ravel(), axis=2))
+    repeated -= cp
+    d2 = _dot_rows(repeated, repeated).reshape(n, width)
+    pick = np.argmin(d2, axis=1)
+    best = d2.take(rows * width + pick)
+    return np.sqrt(best) * (1.0 + 1e-12) + 1e-15, tris.take(rows * width + pick)
+
+
+def triangle_upper_bounds(tables: SurfaceTables, points, triangles) -> np.ndarray:
+    """(N,) distance from each point to a given triangle, padded: an upper bound.
+
+    Any triangle of the mesh gives an upper bound of a point's distance to the mesh;
+    the one nearest in an earlier frame usually gives it exactly.
+
+    Parameters
+    ----------
+    tables : SurfaceTables
+    points : (N, 3) float64
+    triangles : (N,) int64
+        One triangle id per point.
+    """
+    p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
+    cp, _ = _closest_rows(p, tables.triangle_rows.take(triangles, axis=2))
+    p -= cp
+    return np.sqrt(_dot_rows(p, p)) * (1.0 + 1e-12) + 1e-15
+
+
+def _row_min(x: np.ndarray) -> np.ndarray:
+    """Minimum over the (short) last axis of a 2-D array, by halving its width
+    (numpy's reduction over a short trailing axis is many times slower)."""
+    while x.shape[1] > 1 and x.shape[1] % 2 == 0:
+        half = x.shape[1] // 2
+        x = np.minimum(x[:, :half], x[:, half:])
+    out = x[:, 0].copy()
+    for j in range(1, x.shape[1]):
+        np.minimum(out, x[:, j], out=out)
+    return out
+
+
+_DISTANCE_SLABS = 2
+
+
+def _slab_bound(gap, normal, thickness, disc):
+    """Squared lower bound of the distances from points to sets that lie in a slab
+    ``|n · (x − c)| <= thickness`` within ``disc`` of ``c`` along the plane, and the
+    squared distances to ``c``: ``gap = c − p`` (3, m, k) and ``normal`` (3, m, k, unit
+    or zero) are consumed, ``thickness`` and ``disc`` are (m, k)."""
+    lift = gap[0] * normal[0]
+    lift += gap[1] * normal[1]
+    lift += gap[2] * normal[2]
+    normal *= lift
+    gap -= normal
+    gap *= gap
+    flat = gap[0]
+    flat += gap[1]
+    flat += gap[2]
+    np.abs(lift, out=lift)
+    d2 = lift * lift
+    d2 += flat
+    np.sqrt(flat, out=flat)
+    flat -= disc
+    np.maximum(flat, 0.0, out=flat)
+    lift -= thickness
+    np.maximum(lift, 0.0, out=lift)
+    lift *= lift
+    flat *= flat
+    flat += lift
+    return flat, d2
+
+
+def _reach2(best, rows):
+    """(m, 1) squared pruning radius of the rows' points: their bound, padded so that
+    rounding never drops the nearest triangle (nor one tied with it)."""
+    reach = best.take(rows) * (1.0 + 1e-9) + 1e-12
+    reach *= reach
+    return reach[:, None]
 
 
 def nearest_surface_points(
@@ -234,8 +420,9 @@ def nearest_surface_points(
     max_distance : float
         Points farther than this from the mesh may be reported as not found.
     upper : (N,) float64, optional
-        Known upper bounds of the distances (from :func:`greedy_upper_bounds`);
-        computed if omitted.
+        Known upper bounds of the distances (from :func:`greedy_upper_bounds` or
+        :func:`triangle_upper_bounds`); computed if omitted. They only prune: any
+        valid bounds give the same answer.
 
     Returns
     -------
@@ -259,49 +446,78 @@ def nearest_surface_points(
     if upper is None:
         upper = greedy_upper_bounds(tree, tables, points)
     best = np.minimum(upper, float(max_distance))
-    qi = np.arange(n, dtype=np.int64)
-    ni = np.zeros(n, dtype=np.int64)
-    levels = tree.depth
-    for level in range(levels):
-        diff = np.take(points, qi, axis=0) - np.take(tree.centers, ni, axis=0)
-        d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-        r = np.take(tree.radii, ni)
-        starts = _group_starts(qi)
-        owner = qi[starts]
-        best[owner] = np.minimum(best[owner], np.minimum.reduceat(d + r, starts))
-        keep = np.flatnonzero(d - r <= np.take(best, qi))
-        qi, ni = np.take(qi, keep), np.take(ni, keep)
-        if not qi.shape[0]:
+    # level by level from the deepest level with at most 16 nodes, all points at once,
+    # in blocks (rows, k) of a point against the k children of a node kept
+    q = np.ascontiguousarray(points.T)
+    xyz = _center_columns(tree)
+    ls, levels = tree.level_start, tree.depth
+    level = 0
+    while level + 1 < levels and ls[level + 2] - ls[level + 1] <= _START_NODES:
+        level += 1
+    rows = np.arange(n)
+    nodes = np.arange(ls[level], ls[level + 1])[None, :].repeat(n, axis=0)
+    slabs = levels - _DISTANCE_SLABS  # the first level tested against the nodes' slabs
+    while True:
+        k = nodes.shape[1]
+        gap = xyz.take(nodes, axis=1)
+        gap -= q.take(rows, axis=1)[:, :, None]
+        if level >= slabs:  # the node's slab and disc: far tighter than its sphere
+            normal = tables.node_normal_columns.take(nodes, axis=1)
+            lower, d2 = _slab_bound(
+                gap, normal, tables.node_thickness.take(nodes), tables.node_disc.take(nodes)
+            )
+        else:
+            gap *= gap
+            d2 = gap[0]
+            d2 += gap[1]
+            d2 += gap[2]
+            lower = None
+        r = tree.radii.take(nodes)
+        if level + 1 == levels:  # leaves: tighten the bounds by d + r
+            np.sqrt(d2, out=d2)
+            d2 += r
+            np.minimum.at(best, rows, _row_min(d2))
+        if lower is None:  # d <= r + best, squared
+            r += best.take(rows)[:, None]
+            r *= r
+            hit = (d2 <= r).ravel().nonzero()[0]
+        else:
+            hit = (lower <= _reach2(best, rows)).ravel().nonzero()[0]
+        if not hit.shape[0]:
             return triangle, closest, distance, feature
-        if level + 1 < levels:
-            k = int(tree.child_count[ni[0]])
-            ni = (np.take(tree.child_start, ni)[:, None] + np.arange(k)).ravel()
-            qi = np.repeat(qi, k)
-    leaf = ni - tree.level_start[-2]
-    tris = np.take(tables.leaf_triangles, leaf, axis=0)
+        rows, nodes = rows.take(hit // k), nodes.take(hit)
+        level += 1
+        if level == levels:
+            break
+        k = int(tree.child_count[nodes[0]])
+        nodes = tree.child_start.take(nodes)[:, None] + np.arange(k)
+    # the leaves' triangles: the same bound from the disc around the centroid in the
+    # triangle's plane (height over the plane, distance to the disc within it), much
+    # tighter than the triangle's ball, before the exact distances
+    tris = tables.leaf_triangles.take(nodes - ls[-2], axis=0)
     width = tris.shape[1]
-    qi = np.repeat(qi, width)
-    tris = tris.ravel()
     real = tris >= 0
-    qi, tris = qi[real], tris[real]
-    # triangle balls: a tighter bound than the leaf's before the exact distances
-    diff = np.take(points, qi, axis=0) - np.take(tables.centers, tris, axis=0)
-    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    r = np.take(tables.radii, tris)
-    starts = _group_starts(qi)
-    owner = qi[starts]
-    best[owner] = np.minimum(best[owner], np.minimum.reduceat(d + r, starts))
-    keep = np.flatnonzero(d - r <= np.take(best, qi))
-    qi, tris = np.take(qi, keep), np.take(tris, keep)
-    pq = np.take(points, qi, axis=0)
-    cp, feat = closest_points_on_triangles(pq, np.take(tables.triangles, tris, axis=0))
-    diff = pq - cp
-    d2 = np.einsum("ij,ij->i", diff, diff)
+    tris = np.where(real, tris, 0)
+    gap = tables.centroid_columns.take(tris, axis=1)
+    gap -= q.take(rows, axis=1)[:, :, None]
+    lower, _ = _slab_bound(
+        gap,
+        tables.normal_columns.take(tris, axis=1),
+        tables.thickness.take(tris),
+        tables.disc_radii.take(tris),
+    )
+    lower[~real] = np.inf
+    hit = (lower <= _reach2(best, rows)).ravel().nonzero()[0]
+    qi, tris = rows.take(hit // width), tris.take(hit)
+    pq = q.take(qi, axis=1)
+    cp, feat = _closest_rows(pq, tables.triangle_rows.take(tris, axis=2))
+    pq -= cp
+    d2 = _dot_rows(pq, pq)
     order = np.lexsort((d2, qi))
     first = order[_group_starts(qi[order])]
     owner = qi[first]
     triangle[owner] = tris[first]
-    closest[owner] = cp[first]
+    closest[owner] = cp[:, first].T
     distance[owner] = np.sqrt(d2[first])
     feature[owner] = feat[first]
     far = distance > max_distance

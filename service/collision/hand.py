@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from service.collision.spheres import SphereTree, SphereTreeRefitter, build_sphere_tree
@@ -20,7 +22,10 @@ DEFAULT_HAND_LEAF_SIZE = 4
 class HandCollider:
     """Collision state of one hand mesh: topology built once, spheres refit per frame.
 
-    Not thread-safe (it owns refit buffers): one per session or per thread.
+    Not thread-safe (it owns refit buffers): one per session or per thread. It also
+    remembers, per object, each vertex's nearest object triangle of the last frames, a
+    distance bound that speeds up the next frame's searches (results never depend on
+    it: a fresh collider gives the same).
 
     Parameters
     ----------
@@ -46,6 +51,8 @@ class HandCollider:
         belongs to both), sorted by label then vertex.
     label_start : (n_labels + 1,) int64
         Label ``l`` owns rows ``label_start[l]:label_start[l + 1]`` of ``label_vertex``.
+    leaf_triangles : (n_leaves, L) int64
+        Triangles of each leaf of the hand's tree, padded with -1.
     """
 
     def __init__(
@@ -86,13 +93,24 @@ class HandCollider:
         self.faces = faces
         #: the three (F,) vertex-id columns of ``faces``, contiguous
         self.corner_columns = tuple(np.ascontiguousarray(faces[:, k]) for k in range(3))
+        self._face_rows = np.ascontiguousarray(faces.T)  # (3, F)
         self.face_labels = labels
         self.label_names = label_names
         self.n_labels = n_labels
         self.label_vertex = label_vertex
         self.label_start = np.searchsorted(label_vertex[:, 0], np.arange(n_labels + 1))
         self.topology = tree
+        counts = tree.leaf_tri_count
+        slot = np.arange(int(counts.max()))[None, :]
+        index = tree.leaf_tri_start[:, None] + np.minimum(slot, counts[:, None] - 1)
+        self.leaf_triangles = np.where(slot < counts[:, None], tree.tri_order[index], -1)
+        self.leaf_triangles.flags.writeable = False
         self._refitter = SphereTreeRefitter(tree)
+        # the same tables with the leaves in the refitter's compute order
+        order = self._refitter.leaf_order
+        self._leaf_triangles_compute = self.leaf_triangles[order]
+        self._leaf_vertices_compute = np.ascontiguousarray(tree.leaf_vertices[:, order])
+        self._memory: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
     @classmethod
     def from_model(cls, model, **kwargs) -> HandCollider:
@@ -119,6 +137,24 @@ class HandCollider:
         SphereTree
         """
         return self._refitter.refit(vertices)
+
+    def _nearest_memory(self, obj, slot: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """Per vertex, its nearest triangle of ``obj`` when last computed ((V,) int64,
+        -1 never) and where the vertex was then ((V, 3), object frame), for the
+        ``slot``-th placement of ``obj`` in a frame.
+
+        Only ever used as a distance bound, so results never depend on it.
+        """
+        per_object = self._memory.get(obj)
+        if per_object is None:
+            per_object = self._memory[obj] = {}
+        memory = per_object.get(slot)
+        if memory is None:
+            memory = per_object[slot] = (
+                np.full(self.n_vertices, -1, dtype=np.int64),
+                np.zeros((self.n_vertices, 3)),
+            )
+        return memory
 
     def finger_segment(self, label: int) -> tuple[str, str | None]:
         """``("index", "PP")`` for ``"index-PP"``, ``("palm", None)`` for ``"palm"``."""

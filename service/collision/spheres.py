@@ -43,6 +43,13 @@ Design
   which a node's children are one stride apart; a refit is then one gather and a few
   whole-array ufunc calls for the leaves, ten per internal level (on ``n_leaves``
   entries each) and one permutation back to the stored order.
+* **Per-frame refit for collisions** (:meth:`SphereTreeRefitter.leaves_and_root`):
+  only the leaf spheres and the root, the values :meth:`~SphereTreeRefitter.refit`
+  gives them (the root's box is the box of the leaves' boxes; its radius is a maximum
+  over the leaves either way), about half the cost of the full refit.
+* **One-sided traversal** (:func:`ball_leaf_pairs`): query balls (the hand's triangles)
+  stay whole while one tree is descended level by level, all (ball, node) pairs of a
+  level at once in ``(rows, children)`` blocks; optionally with slabs on both sides.
 * **Traversal** (:func:`overlapping_leaf_pairs`) works on pairs of nodes of the two
   trees, all pairs of one step at once: test, drop the pairs whose spheres are apart,
   keep leaf x leaf pairs, and replace every other pair by the children of its node
@@ -57,6 +64,7 @@ rigid transform into A's frame; only centres move (rigid motion keeps radii).
 from __future__ import annotations
 
 import dataclasses
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -74,6 +82,7 @@ __all__ = [
     "SphereLevel",
     "SphereTree",
     "SphereTreeRefitter",
+    "ball_leaf_pairs",
     "build_sphere_tree",
     "candidate_triangle_pairs",
     "overlapping_leaf_pairs",
@@ -275,19 +284,60 @@ class SphereTreeRefitter:
         self._vt[...] = vertices.T
         self._fit()
         to_storage = tree._plan.to_storage
-        radii = np.take(self._r, to_storage)
+        radii = self._r.take(to_storage)
         if not np.isfinite(radii[0]):  # NaN or infinity anywhere reaches the root
             raise InvalidInput("expected finite `vertices`, got NaN or infinity")
-        centers = np.take(self._c.T, to_storage, axis=0)
+        centers = self._c.T.take(to_storage, axis=0)
         return _with_spheres(tree, centers, radii)
 
-    def _fit(self) -> None:
+    def leaves_and_root(self, vertices):
+        """Only the leaf spheres and the root sphere, fitted to new vertex positions.
+
+        The same values as :meth:`refit` (the root's box is the box of the leaves'
+        boxes, its radius a maximum over the leaves either way) without the levels
+        in between. Leaves come in the refitter's *compute order*
+        (:attr:`leaf_order` gives the stored leaf index of each).
+
+        Returns
+        -------
+        leaf_centers : (3, n_leaves) float64
+            Coordinate rows (a view of scratch memory, valid until the next call).
+        leaf_radii : (n_leaves,) float64
+        root_center : (3,) float64
+        root_radius : float
+        """
+        tree = self.tree
+        vertices = np.asarray(vertices, dtype=np.float64)
+        if vertices.shape != (tree.n_vertices, 3):
+            raise InvalidInput(
+                f"expected `vertices` to have shape ({tree.n_vertices}, 3), got {vertices.shape}"
+            )
+        self._vt[...] = vertices.T
+        first = self._fit_leaves()
+        n = tree.n_leaves
+        if tree.depth > 1:
+            self._fit_parents(0, 1, first, first + n, n)
+        radius = float(self._r[0])
+        if not np.isfinite(radius):
+            raise InvalidInput("expected finite `vertices`, got NaN or infinity")
+        return self._c[:, first:], self._r[first:], self._c[:, 0].copy(), radius
+
+    @property
+    def leaf_order(self) -> np.ndarray:
+        """(n_leaves,) stored leaf index of each leaf in compute order."""
+        plan = self.tree._plan
+        first = int(self.tree.level_start[-2])
+        order = np.empty(self.tree.n_leaves, dtype=np.int64)
+        order[plan.to_storage[first:] - first] = np.arange(self.tree.n_leaves)
+        return order
+
+    def _fit_leaves(self) -> int:
         plan = self.tree._plan
         ls = self.tree.level_start
         lo_all, hi_all, c_all, r_all = self._lo, self._hi, self._c, self._r
         first, n, width = int(ls[-2]), self.tree.n_leaves, plan.width
         # leaves: box of the distinct vertices, exact radius around its centre
-        np.take(self._vt, plan.leaf_table, axis=1, out=self._points, mode="clip")
+        self._vt.take(plan.leaf_table, axis=1, out=self._points, mode="clip")
         points = self._points.reshape(3, width, n)
         lo, hi, c, r = lo_all[:, first:], hi_all[:, first:], c_all[:, first:], r_all[first:]
         np.minimum.reduce(points, axis=1, out=lo)
@@ -300,28 +350,38 @@ class SphereTreeRefitter:
         np.add.reduce(points, axis=0, out=d2)
         np.maximum.reduce(d2, axis=0, out=r)
         np.sqrt(r, out=r)
+        return first
+
+    def _fit_parents(self, a: int, b: int, cb: int, ce: int, k: int) -> None:
+        """Nodes ``a:b`` from their ``k`` children each, nodes ``cb:ce``."""
+        n_p = b - a
+        lo_all, hi_all, c_all, r_all = self._lo, self._hi, self._c, self._r
+        first, n = int(self.tree.level_start[-2]), self.tree.n_leaves
+        lo, hi, c, r = lo_all[:, a:b], hi_all[:, a:b], c_all[:, a:b], r_all[a:b]
+        np.minimum.reduce(lo_all[:, cb:ce].reshape(3, k, n_p), axis=1, out=lo)
+        np.maximum.reduce(hi_all[:, cb:ce].reshape(3, k, n_p), axis=1, out=hi)
+        np.add(lo, hi, out=c)
+        np.multiply(c, 0.5, out=c)
+        below = n // n_p
+        gap = self._gap.reshape(3, below, n_p)
+        np.subtract(c_all[:, first:].reshape(3, below, n_p), c[:, None, :], out=gap)
+        np.multiply(gap, gap, out=gap)
+        dist = self._dist.reshape(below, n_p)
+        np.add.reduce(gap, axis=0, out=dist)
+        np.sqrt(dist, out=dist)
+        np.add(dist, r_all[first:].reshape(below, n_p), out=dist)
+        np.maximum.reduce(dist, axis=0, out=r)
+
+    def _fit(self) -> None:
+        plan = self.tree._plan
+        ls = self.tree.level_start
+        self._fit_leaves()
         # internal levels, bottom up: box of the children's boxes; the sphere around
         # every leaf sphere below (in compute order the leaves below node q of a level
         # of n nodes are q, q + n, q + 2n, ...: one (3, n_leaves / n, n) reshape)
-        leaf_c = c_all[:, first:]
-        leaf_r = r_all[first:]
         for level in range(ls.shape[0] - 3, -1, -1):
             a, b, e = int(ls[level]), int(ls[level + 1]), int(ls[level + 2])
-            n_p, k = b - a, plan.fanout[level]
-            lo, hi, c, r = lo_all[:, a:b], hi_all[:, a:b], c_all[:, a:b], r_all[a:b]
-            np.minimum.reduce(lo_all[:, b:e].reshape(3, k, n_p), axis=1, out=lo)
-            np.maximum.reduce(hi_all[:, b:e].reshape(3, k, n_p), axis=1, out=hi)
-            np.add(lo, hi, out=c)
-            np.multiply(c, 0.5, out=c)
-            below = n // n_p
-            gap = self._gap.reshape(3, below, n_p)
-            np.subtract(leaf_c.reshape(3, below, n_p), c[:, None, :], out=gap)
-            np.multiply(gap, gap, out=gap)
-            dist = self._dist.reshape(below, n_p)
-            np.add.reduce(gap, axis=0, out=dist)
-            np.sqrt(dist, out=dist)
-            np.add(dist, leaf_r.reshape(below, n_p), out=dist)
-            np.maximum.reduce(dist, axis=0, out=r)
+            self._fit_parents(a, b, b, e, plan.fanout[level])
 
 
 def _with_spheres(tree: SphereTree, centers: np.ndarray, radii: np.ndarray) -> SphereTree:
@@ -493,11 +553,11 @@ def _children(
     parent: np.ndarray, start: np.ndarray, count: np.ndarray, other: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Each parent's children, paired with the parent's partner, ((n,), (n,)) int64."""
-    counts = np.take(count, parent)
+    counts = count.take(parent)
     offsets = np.cumsum(counts)
     total = int(offsets[-1]) if offsets.shape[0] else 0
     rank = np.arange(total) - np.repeat(offsets - counts, counts)
-    return np.repeat(np.take(start, parent), counts) + rank, np.repeat(other, counts)
+    return np.repeat(start.take(parent), counts) + rank, np.repeat(other, counts)
 
 
 def overlapping_leaf_pairs(
@@ -533,18 +593,17 @@ def overlapping_leaf_pairs(
     ib = np.zeros(1, dtype=np.int64)
     found = []
     while ia.shape[0]:
-        cb = np.take(tree_b.centers, ib, axis=0) @ rotation.T
+        cb = tree_b.centers.take(ib, axis=0) @ rotation.T
         cb += shift
-        ra = np.take(tree_a.radii, ia)
-        rb = np.take(tree_b.radii, ib)
-        keep = np.flatnonzero(
-            spheres_overlap(np.take(tree_a.centers, ia, axis=0), ra, cb, rb, margin)
-        )
+        ra = tree_a.radii.take(ia)
+        rb = tree_b.radii.take(ib)
+        overlap = spheres_overlap(tree_a.centers.take(ia, axis=0), ra, cb, rb, margin)
+        keep = overlap.nonzero()[0]
         if not keep.shape[0]:
             break
         ia, ib, ra, rb = ia[keep], ib[keep], ra[keep], rb[keep]
-        leaf_a = np.take(tree_a.child_count, ia) == 0
-        leaf_b = np.take(tree_b.child_count, ib) == 0
+        leaf_a = tree_a.child_count.take(ia) == 0
+        leaf_b = tree_b.child_count.take(ib) == 0
         both = leaf_a & leaf_b
         if both.any():
             found.append(np.stack([ia[both], ib[both]], axis=1))
@@ -598,3 +657,118 @@ def candidate_triangle_pairs(
     tri_a = tree_a.tri_order[tree_a.leaf_tri_start[la][pair] + local // cb]
     tri_b = tree_b.tri_order[tree_b.leaf_tri_start[lb][pair] + local % cb]
     return np.stack([tri_a, tri_b], axis=1)
+
+
+_COLUMNS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+#: :func:`ball_leaf_pairs` starts at the deepest level with at most this many nodes
+_START_NODES = 16
+_SLAB_LEVELS = 2  # the slab test pays off on the two deepest levels only
+
+
+def _center_columns(tree: SphereTree) -> np.ndarray:
+    """(3, N) the tree's centres as contiguous coordinate rows (cached per tree)."""
+    columns = _COLUMNS.get(tree)
+    if columns is None:
+        columns = _COLUMNS[tree] = _frozen(np.ascontiguousarray(tree.centers.T))
+    return columns
+
+
+def _pair_test(xyz, radii, nodes, q, qr, rows, qn, slack, node_slabs):
+    """(m, k) whether ball ``rows[i]`` reaches node ``nodes[i, j]`` (and the slabs)."""
+    d = xyz.take(nodes, axis=1)
+    d -= q.take(rows, axis=1)[:, :, None]
+    r = radii.take(nodes)
+    ball_r = qr.take(rows)[:, None]
+    if qn is not None:  # the node's sphere against the ball's slab
+        n = qn.take(rows, axis=1)
+        h = d[0] * n[0][:, None]
+        h += d[1] * n[1][:, None]
+        h += d[2] * n[2][:, None]
+        np.abs(h, out=h)
+        h -= slack.take(rows)[:, None]
+        ok = h <= r * (1.0 + 1e-12)
+    if node_slabs is not None:  # the ball against the node's slab
+        n = node_slabs[0].take(nodes, axis=1)
+        h = d[0] * n[0]
+        h += d[1] * n[1]
+        h += d[2] * n[2]
+        np.abs(h, out=h)
+        h -= node_slabs[1].take(nodes)
+        ok &= h <= ball_r * (1.0 + 1e-12)
+    d *= d
+    d2 = d[0]
+    d2 += d[1]
+    d2 += d[2]
+    r += ball_r
+    r *= r
+    if qn is None:
+        return d2 <= r
+    ok &= d2 <= r
+    return ok
+
+
+def ball_leaf_pairs(
+    tree: SphereTree, centers, radii, normals=None, thickness=None, node_slabs=None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs of query balls and leaves of ``tree`` whose spheres overlap.
+
+    A one-sided traversal: the balls stay whole while ``tree`` is descended level by
+    level (starting at its deepest level with at most 16 nodes), all pairs of one
+    level at once. A node's sphere contains its leaves' spheres, so the pairs found
+    are the overlapping (ball, leaf) pairs.
+
+    With ``normals``, each ball also carries a slab ``|n · (x − c)| <= thickness``
+    (e.g. the plane of a triangle through its centroid; a ball and its slab together
+    bound the triangle) and a node must reach the slab too: an object triangle below
+    a node that misses a hand triangle's slab cannot touch that triangle.
+
+    Parameters
+    ----------
+    tree : SphereTree
+    centers : (n, 3) float64
+        Ball centres, in the tree's frame.
+    radii : (n,) float64
+    normals : (n, 3) float64, optional
+        Unit slab normals (zero rows: no slab test).
+    thickness : (n,) float64, optional
+        Slab half-thickness, required with ``normals``.
+    node_slabs : ((3, N), (N,)) float64, optional
+        With ``normals``: per node of ``tree`` a unit normal (coordinate rows) and a
+        half-thickness of a slab through the node's centre that holds its triangles
+        (:class:`~service.collision.distance.SurfaceTables`); the ball must reach it.
+
+    Returns
+    -------
+    ball : (K,) int64
+    leaf : (K,) int64
+        Leaf index within the leaf level; pairs sorted by ball, then leaf.
+    """
+    q = np.ascontiguousarray(np.asarray(centers, dtype=np.float64).T)
+    qr = np.asarray(radii, dtype=np.float64)
+    qn = None if normals is None else np.ascontiguousarray(np.asarray(normals).T)
+    slack = None if normals is None else np.asarray(thickness, dtype=np.float64)
+    xyz = _center_columns(tree)
+    ls = tree.level_start
+    levels = tree.depth
+    level = 0
+    while level + 1 < levels and ls[level + 2] - ls[level + 1] <= _START_NODES:
+        level += 1
+    a, b = int(ls[level]), int(ls[level + 1])
+    rows = np.arange(q.shape[1])
+    nodes = np.arange(a, b)[None, :].repeat(rows.shape[0], axis=0)
+    while True:
+        if level >= levels - _SLAB_LEVELS and qn is not None:
+            ok = _pair_test(xyz, tree.radii, nodes, q, qr, rows, qn, slack, node_slabs)
+        else:
+            ok = _pair_test(xyz, tree.radii, nodes, q, qr, rows, None, None, None)
+        hit = ok.ravel().nonzero()[0]
+        k = nodes.shape[1]
+        rows = rows.take(hit // k)
+        nodes = nodes.take(hit)
+        level += 1
+        if level == levels or not hit.shape[0]:
+            break
+        k = int(tree.child_count[nodes[0]])
+        nodes = tree.child_start.take(nodes)[:, None] + np.arange(k)
+    return rows, nodes - ls[-2]
