@@ -1,8 +1,8 @@
 """Engine time per frame, no HTTP: the built-in hand holding a 20,480-triangle sphere.
 
 Run: ``.venv/bin/python bench/bench_pipeline.py [--frames N]``. The hand (pinch pose)
-holds an icosphere (subdivisions 5) whose surface its thumb, index and middle pads
-reach a few millimetres into; every frame moves the whole hand and the object by a
+holds an icosphere (subdivisions 5) placed as in scenario 9(b), its thumb, index and
+middle pads a few millimetres into it; every frame moves the whole hand and the object by a
 small rigid motion so that nothing can be reused between frames. Prints per-stage
 medians and p99 over the frames (the budget is a 3 ms total median), and the same
 for the paper's cuboid (12 triangles) as the anchor of the object-size cost.
@@ -20,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "examples" / "scenarios"))
-from generate import HAND, PENETRATION, skinned, sphere_through_pads  # noqa: E402
+from generate import HAND, opposed_centre, skinned  # noqa: E402
 
 from service.hand.joints import JOINT_NAMES  # noqa: E402
 from service.hand.kinematics import angles_to_poses, load_preset  # noqa: E402
@@ -78,12 +78,11 @@ def main() -> None:
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     _, verts = skinned("pinch-sphere")
-    radius = 0.015
-    centre = sphere_through_pads(verts, ("thumb-DP", "index-DP", "middle-DP"), radius)
+    centre, radius = opposed_centre(verts, ("index-DP", "middle-DP"))  # as scenario 9(b)
     pose = np.eye(4)
     pose[:3, 3] = centre
     sphere = from_primitive(
-        {"type": "sphere", "radius": radius + PENETRATION, "subdivisions": 5}, object_id="ball"
+        {"type": "sphere", "radius": radius, "subdivisions": 5}, object_id="ball"
     )
     print(f"sphere: {len(sphere.faces):,} triangles")
     t0 = time.perf_counter()

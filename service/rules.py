@@ -8,7 +8,9 @@
 4. ``friction_cone``: for a thumb contact ``P_t`` and another finger's contact ``P_f``,
    the connecting line lies inside the friction cone at both contacts (eq. 45).
 
-Eq. 45 is evaluated in CGA: with the line ``L = P_t ∧ P_f ∧ e∞`` and the normal line
+Eq. 45 is on CGA lines (evaluated in closed form by :func:`friction_angles`, held equal
+to the algebra's :func:`friction_angles_cga` by the tests): with ``L = P_t ∧ P_f ∧ e∞``
+and the normal line
 ``N = P_c ∧ (P_c − n_c) ∧ e∞`` through a contact along its inward normal, the angle
 at the contact is ``θ = arccos(−L* · N* / (|L*| |N*|))``; the lines are oriented
 (thumb → finger at the thumb, finger → thumb at the finger; into the object), so θ
@@ -35,7 +37,7 @@ import numpy as np
 
 import cga
 
-__all__ = ["GraspPair", "RulesResult", "evaluate_rules", "friction_angles"]
+__all__ = ["GraspPair", "RulesResult", "evaluate_rules", "friction_angles", "friction_angles_cga"]
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,11 @@ def friction_angles(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Angles (radians) of the thumb–finger line to the inward normal at both contacts.
 
+    The closed form of eq. 45 on the oriented CGA lines: ``−L* · N* / (|L*| |N*|)`` is
+    the cosine between the lines' directions, here ``(P_f − P_t)`` and ``−n``
+    (:func:`friction_angles_cga` evaluates the algebra itself; the tests hold the two
+    equal).
+
     Parameters
     ----------
     p_thumb, p_finger : (..., 3) float64
@@ -104,8 +111,21 @@ def friction_angles(
     Returns
     -------
     theta_thumb, theta_finger : (...) float64
-        Eq. 45 on oriented CGA lines, in [0, π].
+        In [0, π].
     """
+    d = np.asarray(p_finger, dtype=np.float64) - p_thumb
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    at_thumb = -np.einsum("...i,...i->...", d, n_thumb)
+    at_finger = np.einsum("...i,...i->...", d, n_finger)
+    return np.arccos(np.clip(at_thumb, -1.0, 1.0)), np.arccos(np.clip(at_finger, -1.0, 1.0))
+
+
+def friction_angles_cga(
+    p_thumb: np.ndarray, n_thumb: np.ndarray, p_finger: np.ndarray, n_finger: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 45 in the algebra: ``θ = arccos(−L* · N* / (|L*| |N*|))`` with
+    ``L = P ∧ Q ∧ e∞`` from the contact toward the other one and ``N = P ∧ (P − n) ∧ e∞``
+    along the inward normal; the reference of :func:`friction_angles`."""
 
     def angle(p: np.ndarray, q: np.ndarray, n: np.ndarray) -> np.ndarray:
         line = cga.dual(cga.line_through(p, q))

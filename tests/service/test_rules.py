@@ -7,7 +7,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from service.collision import Contact
-from service.rules import evaluate_rules, friction_angles
+from service.rules import evaluate_rules, friction_angles, friction_angles_cga
 
 
 def _contact(finger, segment, point, normal, label=1):
@@ -28,6 +28,10 @@ def test_friction_angles_are_the_euclidean_angles_to_the_inward_normal(rng):
     d = (pf - pt) / np.linalg.norm(pf - pt, axis=1, keepdims=True)
     assert_allclose(a, np.arccos(np.clip(np.sum(d * -nt, 1), -1, 1)), atol=1e-9)
     assert_allclose(b, np.arccos(np.clip(np.sum(-d * -nf, 1), -1, 1)), atol=1e-9)
+    # and the closed form is eq. 45 evaluated in the algebra
+    ca, cb = friction_angles_cga(pt, nt, pf, nf)
+    assert_allclose(a, ca, atol=1e-7)
+    assert_allclose(b, cb, atol=1e-7)
 
 
 def _sphere_pinch(alpha_deg, radius=0.03):
