@@ -223,6 +223,25 @@ class _Evaluation:
     primary: RulesResult
     timing: dict[str, float]
 
+    def result(
+        self, frame: int, timestamp_ms, state: str, objects: list[dict], **extra
+    ) -> FrameResult:
+        """The result record of this evaluation for one frame."""
+        return FrameResult(
+            frame=frame,
+            timestamp_ms=timestamp_ms,
+            hand_state=state,
+            gesture=self.gesture,
+            contacts=self.contacts,
+            near=self.near,
+            rules=self.primary,
+            per_object=self.per_object,
+            objects=objects,
+            timing_ms=self.timing,
+            fit=self.hand.fit,
+            **extra,
+        )
+
 
 def _evaluate(
     model: HandModel,
@@ -313,19 +332,8 @@ def validate_frame(
         for o in objects
     ]
     ev.timing["total"] = 1e3 * (time.perf_counter() - t0)
-    return FrameResult(
-        frame=frame,
-        timestamp_ms=timestamp_ms,
-        hand_state=HandState.MANIPULATING if ev.primary.valid else HandState.FREE,
-        gesture=ev.gesture,
-        contacts=ev.contacts,
-        near=ev.near,
-        rules=ev.primary,
-        per_object=ev.per_object,
-        objects=placed,
-        timing_ms=ev.timing,
-        fit=ev.hand.fit,
-    )
+    state = HandState.MANIPULATING if ev.primary.valid else HandState.FREE
+    return ev.result(frame, timestamp_ms, state, placed)
 
 
 # -- sessions ------------------------------------------------------------------------
@@ -418,18 +426,11 @@ class Session:
             {"object_id": o.id, "held": o.id in update.held, "pose": pose_dict(o.pose)}
             for o in ordered
         ]
-        return FrameResult(
-            frame=index,
-            timestamp_ms=ts,
-            hand_state=update.state,
-            gesture=ev.gesture,
-            contacts=ev.contacts,
-            near=ev.near,
-            rules=ev.primary,
-            per_object=ev.per_object,
-            objects=placed,
-            timing_ms=ev.timing,
-            fit=ev.hand.fit,
+        return ev.result(
+            index,
+            ts,
+            update.state,
+            placed,
             events=[{**e, "frame": index} for e in update.events],
             stability={
                 "stable": update.stable,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import socket
 import warnings
 from pathlib import Path
 
@@ -38,3 +40,22 @@ def assert_problem(response, status: int, *, contains: str | None = None) -> dic
     if contains is not None:
         assert contains in body["detail"], body["detail"]
     return body
+
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    """A loopback port that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def server_env(**values: str) -> dict[str, str]:
+    """The environment for a ``cgahand serve`` subprocess: no inherited CGAHAND_*
+    settings, the checkout importable, then ``values``."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CGAHAND_")}
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env.update(values)
+    return env

@@ -4,15 +4,13 @@
 from __future__ import annotations
 
 import json
-import os
-import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import httpx
 import pytest
+from api_support import ROOT, free_port, server_env
 from frames_support import SPHERE, assert_same_results, grasp_release_frames, jsonl
 
 from api.schemas.frames import EXAMPLE_FRAME
@@ -20,29 +18,15 @@ from api.schemas.frames import EXAMPLE_FRAME
 websockets_sync = pytest.importorskip("websockets.sync.client")
 from websockets.exceptions import ConnectionClosed  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
 KEY = "k-frames"
 pytestmark = pytest.mark.slow
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _env(**values: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("CGAHAND_")}
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    env.update(values)
-    return env
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    port = _free_port()
+    port = free_port()
     base = f"http://127.0.0.1:{port}"
-    env = _env(
+    env = server_env(
         CGAHAND_DATA_DIR=str(tmp_path_factory.mktemp("data")),
         CGAHAND_PORT=str(port),
         CGAHAND_HOST="127.0.0.1",
@@ -126,7 +110,7 @@ def test_cli_replay_against_the_server(server, tmp_path):
     done = subprocess.run(
         [sys.executable, "-m", "api.cli", "replay", str(path), "--server", server, "--json"],
         cwd=ROOT,
-        env=_env(CGAHAND_API_KEY=KEY),
+        env=server_env(CGAHAND_API_KEY=KEY),
         capture_output=True,
         text=True,
         timeout=120,
@@ -139,7 +123,7 @@ def test_cli_replay_against_the_server(server, tmp_path):
     wrong = subprocess.run(
         [sys.executable, "-m", "api.cli", "replay", str(path), "--server", server],
         cwd=ROOT,
-        env=_env(CGAHAND_API_KEY="wrong"),
+        env=server_env(CGAHAND_API_KEY="wrong"),
         capture_output=True,
         text=True,
         timeout=60,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import socket
 import subprocess
 import sys
 import time
@@ -11,26 +9,13 @@ from pathlib import Path
 
 import httpx
 import pytest
+from api_support import ROOT, free_port, server_env
 
-ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _env(**values: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("CGAHAND_")}
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    env.update(values)
-    return env
-
-
 def _serve(data_dir: Path, port: int, **extra: str) -> subprocess.Popen:
-    env = _env(
+    env = server_env(
         CGAHAND_DATA_DIR=str(data_dir),
         CGAHAND_PORT=str(port),
         CGAHAND_HOST="127.0.0.1",
@@ -74,7 +59,7 @@ def _stop(proc: subprocess.Popen) -> None:
 
 
 def test_object_survives_a_process_restart(tmp_path):
-    port = _free_port()
+    port = free_port()
     base = f"http://127.0.0.1:{port}"
     headers = {"X-API-Key": "k-123"}
     proc = _serve(tmp_path, port, CGAHAND_API_KEY="k-123")
@@ -93,7 +78,7 @@ def test_object_survives_a_process_restart(tmp_path):
         _stop(proc)
     assert proc.returncode in (0, -15)  # uvicorn re-raises SIGTERM after a clean shutdown
 
-    port = _free_port()
+    port = free_port()
     base = f"http://127.0.0.1:{port}"
     proc = _serve(tmp_path, port, CGAHAND_API_KEY="k-123")
     try:
@@ -111,7 +96,7 @@ def _run_cli(tmp_path: Path, **env: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "api.cli", "serve"],
         cwd=ROOT,
-        env=_env(**{"CGAHAND_DATA_DIR": str(tmp_path), **env}),
+        env=server_env(**{"CGAHAND_DATA_DIR": str(tmp_path), **env}),
         capture_output=True,
         text=True,
         timeout=60,
