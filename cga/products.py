@@ -13,7 +13,10 @@ Conventions (the same as the ``clifford`` package):
 * ``left_contraction`` keeps grade ``s − r`` (zero when r > s); a scalar contracts
   onto anything as multiplication.
 * ``dual(X) = X I⁻¹`` (eq. 3) and ``undual(X) = X I`` with ``I = I5 = e12345``,
-  ``I² = −1``. The paper's ``I = e1 e2 e3 e0 e∞`` of eq. 35 equals ``−I5``.
+  ``I² = −1``. Erratum (eq. 35): the paper writes ``I = e1∧e2∧e3∧e0∧e∞ =
+  e1 e2 e3 e0 e∞``. The outer product is ``−I5``, but the geometric product is not a
+  pseudoscalar at all: e0 and e∞ are not orthogonal (``e0 e∞ = −1 + e0∧e∞``), so
+  ``e1 e2 e3 e0 e∞ = −e123 − I5``. This library uses ``I5``.
 * ``regressive_product(A, B) = undual(dual(A) ∧ dual(B))``, the full-space meet of
   eq. 16; ``meet`` is the same function. For the direct (outer-product) forms of
   lines, planes, circles and spheres the sign rule of eqs. 34–36 holds on its result.

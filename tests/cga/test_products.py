@@ -154,3 +154,12 @@ def test_outer_product_is_the_grade_sum_part(a, b):
         for s in range(6 - r)
     )
     assert_allclose(ours, expected, atol=1e-9 * (1 + np.abs(a).max() * np.abs(b).max()))
+
+
+def test_eq_35_pseudoscalar_erratum():
+    """e1∧e2∧e3∧e0∧e∞ = −I5, but the geometric product e1e2e3e0e∞ is −e123 − I5."""
+    e123 = cga.outer_product(cga.outer_product(cga.E1, cga.E2), cga.E3)
+    wedge = cga.outer_product(cga.outer_product(e123, cga.e0), cga.einf)
+    product = cga.geometric_product(cga.geometric_product(e123, cga.e0), cga.einf)
+    assert_allclose(wedge, -cga.I5, atol=1e-15)
+    assert_allclose(product, -cga.I5 - e123, atol=1e-15)
