@@ -129,36 +129,45 @@ def apply_exp_coordinates_soa(xi: np.ndarray, x: np.ndarray) -> np.ndarray:
     (the ω×x term) so the error of the image stays at rounding level, and θ = 0 gives
     the identity exactly.
     """
+    xi = np.asarray(xi, dtype=np.float64)
+    x = np.asarray(x, dtype=np.float64)
     w0, w1, w2 = xi[0], xi[1], xi[2]
-    v0, v1, v2 = xi[3], xi[4], xi[5]
-    x0, x1, x2 = x[0], x[1], x[2]
-    theta2 = w0 * w0 + w1 * w1 + w2 * w2
+    # in place where possible: on long rows the temporaries, not the calls, cost
+    theta2 = w0 * w0
+    theta2 += w1 * w1
+    theta2 += w2 * w2
     theta = np.sqrt(theta2)
     s = np.sin(theta)
-    A = (s + _TINY) / (theta + _TINY)
-    B = (1.0 - np.cos(theta)) / (theta2 + _TINY)
-    C = (theta - s) / (theta2 * theta + _TINY)
-    # a = ω × x, b = ω × (a + v), c = ω × (ω × v)
-    a0 = w1 * x2 - w2 * x1
-    a1 = w2 * x0 - w0 * x2
-    a2 = w0 * x1 - w1 * x0
-    u0, u1, u2 = a0 + v0, a1 + v1, a2 + v2
-    b0 = w1 * u2 - w2 * u1
-    b1 = w2 * u0 - w0 * u2
-    b2 = w0 * u1 - w1 * u0
-    d0 = w1 * v2 - w2 * v1
-    d1 = w2 * v0 - w0 * v2
-    d2 = w0 * v1 - w1 * v0
-    c0 = w1 * d2 - w2 * d1
-    c1 = w2 * d0 - w0 * d2
-    c2 = w0 * d1 - w1 * d0
-    return np.stack(
-        [
-            x0 + v0 + A * a0 + B * b0 + C * c0,
-            x1 + v1 + A * a1 + B * b1 + C * c1,
-            x2 + v2 + A * a2 + B * b2 + C * c2,
-        ]
-    )
+    A = s + _TINY
+    A /= theta + _TINY
+    B = 1.0 - np.cos(theta)
+    B /= theta2 + _TINY
+    C = theta - s
+    C /= theta2 * theta + _TINY
+    # A ω×x + B ω×(ω×x + v) + C ω×(ω×v) = ω × y  with  y = A x + B (ω×x + v) + C ω×v
+    y = []
+    for i, j, k in _CYCLIC:
+        yi = xi[j] * x[k]
+        yi -= xi[k] * x[j]
+        yi += xi[3 + i]
+        yi *= B
+        d = xi[j] * xi[3 + k]
+        d -= xi[k] * xi[3 + j]
+        d *= C
+        yi += d
+        yi += A * x[i]
+        y.append(yi)
+    out = np.empty((3, *np.broadcast_shapes(xi.shape[1:], x.shape[1:])))
+    for i, j, k in _CYCLIC:  # x + v + ω × y
+        r = out[i]
+        np.multiply(xi[j], y[k], out=r)
+        r -= xi[k] * y[j]
+        r += x[i]
+        r += xi[3 + i]
+    return out
+
+
+_CYCLIC = ((0, 1, 2), (1, 2, 0), (2, 0, 1))
 
 
 def screw_motor(point: object, direction: object, angle: object, slide: object = 0.0) -> np.ndarray:

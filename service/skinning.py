@@ -59,7 +59,20 @@ def joint_motions(model: HandModel, poses: np.ndarray) -> np.ndarray:
     poses = np.asarray(poses, dtype=np.float64)
     if poses.shape != (NUM_JOINTS, 4, 4):
         raise InvalidInput(f"expected joint poses of shape (25, 4, 4), got {poses.shape}")
-    return poses @ invert_rigid(model.bind)
+    return poses @ _inverse_bind(model)
+
+
+_INVERSE_BINDS: weakref.WeakKeyDictionary[HandModel, np.ndarray] = weakref.WeakKeyDictionary()
+
+
+def _inverse_bind(model: HandModel) -> np.ndarray:
+    """``B_j⁻¹`` of a model's joints (cached per model; read-only)."""
+    inv = _INVERSE_BINDS.get(model)
+    if inv is None:
+        inv = invert_rigid(model.bind)
+        inv.flags.writeable = False
+        _INVERSE_BINDS[model] = inv
+    return inv
 
 
 def _as_matrices(motions: np.ndarray) -> np.ndarray:
@@ -113,13 +126,19 @@ class Skinner:
         pair_w = np.zeros((len(keys), nv))
         np.add.at(pair_w, (inverse, np.nonzero(used)[0]), w[used])
         self.pair_weights_t = np.ascontiguousarray(pair_w[:, mixed])  # (P, V_mixed)
+        # cga works on the vertices reordered blending first, then the rigid ones, so
+        # that a frame's local positions are one concatenation; ``unorder`` maps back
+        order = np.concatenate([self.mixed, np.flatnonzero(~mixed)])
+        self.rest_rigid_t = np.ascontiguousarray(v[order[len(self.mixed) :]].T)
+        self.dominant_ordered = self.dominant[order]
+        self.unorder = np.argsort(order)
 
     def skin(self, motions: np.ndarray, method: str = "cga") -> np.ndarray:
         """Skinned vertices ``(V, 3)`` for joint motions ``(25, 4, 4)`` or ``(25, 32)``."""
         if method == "lbs":
             out = self._lbs(_as_matrices(motions))
         elif method == "cga":
-            out = self._cga(_as_matrices(motions))
+            return self._cga(_as_matrices(motions))  # already (V, 3)
         elif method == "dqs":
             out = self._dqs(_as_motors(motions))
         elif method == "rigid":
@@ -159,13 +178,13 @@ class Skinner:
         rel_t = (rt_root @ (t[self.pair_other] - t[self.pair_root]))[..., 0]
         xi_pairs = cga.rigid_log_coordinates(rel_rot, rel_t)  # (P, 6)
         xi = xi_pairs.T @ self.pair_weights_t  # (6, V_mixed): Σ wᵢ log(M_r⁻¹ Mᵢ)
-        local = self.rest_t.copy()
-        local[:, self.mixed] = cga.apply_exp_coordinates_soa(xi, self.rest_mixed_t)
-        return self._rigid_rows(mats, local)
-
-    def _rigid_rows(self, mats: np.ndarray, local: np.ndarray) -> np.ndarray:
-        rows = mats[:, :3, :].reshape(NUM_JOINTS, 12).T[:, self.dominant]
-        return self._apply(rows, local)
+        # local positions in the blending-first order, then each vertex's dominant motion
+        local = np.concatenate(
+            [cga.apply_exp_coordinates_soa(xi, self.rest_mixed_t), self.rest_rigid_t], axis=1
+        )
+        rows = np.ascontiguousarray(mats[:, :3, :].reshape(NUM_JOINTS, 12).T)  # (12, 25)
+        moved = self._apply(rows.take(self.dominant_ordered, axis=1), local)
+        return moved.T.take(self.unorder, axis=0)  # (V, 3), model order
 
     def _cga_world(self, motors: np.ndarray) -> np.ndarray:
         xi = cga.log_coordinates(motors).T @ self.dense_t

@@ -46,32 +46,45 @@ class HandState:
     RELEASED = "released"
 
 
-def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+def _bone_vectors() -> tuple[np.ndarray, np.ndarray]:
+    """Joint index pairs (to, from) of the vectors the angles are taken between: the
+    thumb and the four fingers (proximal phalanx to tip), then for index and middle the
+    intermediate − proximal and distal − intermediate phalanges."""
+    j = JOINT_INDEX
+    to = [j["thumb-tip"]] + [j[f"{f}-finger-tip"] for f in _FINGERS]
+    frm = [j["thumb-phalanx-proximal"]] + [j[f"{f}-finger-phalanx-proximal"] for f in _FINGERS]
+    for f in ("index", "middle"):
+        to.append(j[f"{f}-finger-phalanx-intermediate"])
+        frm.append(j[f"{f}-finger-phalanx-proximal"])
+    for f in ("index", "middle"):
+        to.append(j[f"{f}-finger-phalanx-distal"])
+        frm.append(j[f"{f}-finger-phalanx-intermediate"])
+    return np.array(to), np.array(frm)
+
+
+_TO, _FROM = _bone_vectors()
+# the six angles: thumb against each finger, then the two PIP flexions
+_FIRST = np.array([0, 0, 0, 0, 5, 6])
+_SECOND = np.array([1, 2, 3, 4, 7, 8])
 
 
 def hand_angles(poses: np.ndarray) -> tuple[np.ndarray, float]:
     """Thumb–finger angles φ ``(4,)`` (index, middle, ring, pinky) and the PIP flexion
     (the larger of index and middle), degrees, from joint poses ``(25, 4, 4)``."""
     p = poses[:, :3, 3]
-    thumb = p[JOINT_INDEX["thumb-tip"]] - p[JOINT_INDEX["thumb-phalanx-proximal"]]
-    tips = np.array([p[JOINT_INDEX[f"{f}-finger-tip"]] for f in _FINGERS])
-    bases = np.array([p[JOINT_INDEX[f"{f}-finger-phalanx-proximal"]] for f in _FINGERS])
-    phi = _angle(np.broadcast_to(thumb, tips.shape), tips - bases)
-    pip = []
-    for f in ("index", "middle"):
-        a = p[JOINT_INDEX[f"{f}-finger-phalanx-proximal"]]
-        b = p[JOINT_INDEX[f"{f}-finger-phalanx-intermediate"]]
-        c = p[JOINT_INDEX[f"{f}-finger-phalanx-distal"]]
-        pip.append(float(_angle(b - a, c - b)))
-    return phi, max(pip)
+    d = p[_TO] - p[_FROM]  # (9, 3)
+    norms = np.sqrt(np.sum(d * d, axis=-1))  # as np.linalg.norm(d, axis=-1)
+    dots = np.sum(d[_FIRST] * d[_SECOND], axis=-1)
+    cos = dots / (norms[_FIRST] * norms[_SECOND])
+    ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return ang[:4], max(float(ang[4]), float(ang[5]))
 
 
 @dataclass
 class _Held:
     relative: np.ndarray  # motor D = M_wrist⁻¹ M_object, (32,)
     pose: np.ndarray  # current object pose (4, 4)
+    relative_matrix: np.ndarray  # D as a (4, 4) matrix: the pose is ``wrist @ D``
     failing_frames: int = 0
     failing_since_ms: float | None = None
 
@@ -133,17 +146,20 @@ class StateTracker:
         self.history.append(phi)
         stable = self._stable()
         closed = pip >= th.quarter_range * PIP_RANGE_DEG
-        wrist = cga.matrix4_to_motor(poses[WRIST])
         events: list[dict] = []
         if self.state == HandState.RELEASED:
             self.state = HandState.FREE
         if self.state == HandState.FREE:
             starting = [oid for oid, ok in valid.items() if ok] if closed and stable else []
+            if starting:
+                reverse_wrist = cga.reverse(cga.matrix4_to_motor(poses[WRIST]))
             for oid in starting:
-                rel = cga.geometric_product(
-                    cga.reverse(wrist), cga.matrix4_to_motor(object_poses[oid])
+                rel = cga.geometric_product(reverse_wrist, cga.matrix4_to_motor(object_poses[oid]))
+                self.held[oid] = _Held(
+                    relative=rel,
+                    pose=object_poses[oid].copy(),
+                    relative_matrix=cga.motor_to_matrix4(rel),
                 )
-                self.held[oid] = _Held(relative=rel, pose=object_poses[oid].copy())
                 events.append(
                     {"event": "grasp_start", "object_id": oid, "timestamp_ms": timestamp_ms}
                 )
@@ -169,8 +185,12 @@ class StateTracker:
                         del self.held[oid]
             if not self.held:
                 self.state = HandState.RELEASED
-        for h in self.held.values():
-            h.pose = cga.motor_to_matrix4(cga.geometric_product(wrist, h.relative))
+        if self.held:
+            # M_wrist D as matrices: the matrix of a motor product is the product of the
+            # matrices (and the wrist's matrix is the tracked pose itself)
+            wrist = poses[WRIST]
+            for h in self.held.values():
+                h.pose = wrist @ h.relative_matrix
         return StateUpdate(
             state=self.state,
             stable=stable,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -14,6 +15,15 @@ from service.hand.pose import JointPoses
 __all__ = ["FitResult", "fit_scale", "tracked_bone_lengths"]
 
 _MIN_BONE = 1e-6  # bones shorter than this (m) carry no scale information
+_PARENTS = np.array(PARENTS)
+_PARENT_ROWS = np.maximum(_PARENTS, 0)
+_ROOTS = _PARENTS < 0
+# the digits' bones are consecutive runs of joints (WebXR order): sums over them are
+# one np.add.reduceat from the digits' first joints
+_CHAIN_STARTS = np.array([finger_chain(f)[0] for f in FINGERS])
+_CHAIN_JOINTS = np.arange(_CHAIN_STARTS[0], NUM_JOINTS)
+assert [j for f in FINGERS for j in finger_chain(f)] == _CHAIN_JOINTS.tolist()
+_CHAIN_STARTS -= _CHAIN_STARTS[0]
 
 
 @dataclass(frozen=True)
@@ -55,10 +65,24 @@ def tracked_bone_lengths(poses: JointPoses | np.ndarray) -> np.ndarray:
     if m.shape != (NUM_JOINTS, 4, 4):
         raise InvalidInput(f"expected poses of shape (25, 4, 4), got {m.shape}")
     p = m[:, :3, 3]
-    parents = np.array(PARENTS)
-    out = np.linalg.norm(p - p[np.maximum(parents, 0)], axis=1)
-    out[parents < 0] = 0.0
+    out = np.linalg.norm(p - p[_PARENT_ROWS], axis=1)
+    out[_ROOTS] = 0.0
     return out
+
+
+_MODEL_BONES: weakref.WeakKeyDictionary[HandModel, tuple[np.ndarray, np.ndarray]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def _model_bones(model: HandModel) -> tuple[np.ndarray, np.ndarray]:
+    """The model's bone lengths and which carry scale information (cached per model)."""
+    hit = _MODEL_BONES.get(model)
+    if hit is None:
+        ref = model.bone_lengths()
+        ref.flags.writeable = False
+        hit = _MODEL_BONES[model] = (ref, ref > _MIN_BONE)
+    return hit
 
 
 def _ls(tracked: np.ndarray, model: np.ndarray) -> float:
@@ -83,15 +107,20 @@ def fit_scale(model: HandModel, poses: JointPoses | np.ndarray) -> FitResult:
     FitResult
     """
     tracked = tracked_bone_lengths(poses)
-    ref = model.bone_lengths()
-    use = np.isfinite(tracked) & (ref > _MIN_BONE)
+    ref, usable = _model_bones(model)
+    use = np.isfinite(tracked) & usable
     if not np.any(use):
         raise InvalidInput("cannot fit a scale: no bone is present in both hand and model")
     s = _ls(tracked[use], ref[use])
     resid = float(np.sqrt(np.mean((tracked[use] - s * ref[use]) ** 2)))
-    per: dict[str, float] = {}
-    for f in FINGERS:
-        idx = np.array(finger_chain(f))
-        u = idx[use[idx]]
-        per[f] = _ls(tracked[u], ref[u]) if len(u) else float("nan")
+    # the per-digit fits at once: Σ tracked·model and Σ model² over each digit's bones
+    ru = np.where(use, ref, 0.0)[_CHAIN_JOINTS]
+    tu = np.where(use, tracked, 0.0)[_CHAIN_JOINTS]
+    num = np.add.reduceat(tu * ru, _CHAIN_STARTS)
+    den = np.add.reduceat(ru * ru, _CHAIN_STARTS)
+    any_bone = np.logical_or.reduceat(use[_CHAIN_JOINTS], _CHAIN_STARTS)
+    per = {
+        f: float(num[i] / den[i]) if any_bone[i] and den[i] > 0 else float("nan")
+        for i, f in enumerate(FINGERS)
+    }
     return FitResult(scale=s, finger_scales=per, residual_m=resid, bones=int(use.sum()))

@@ -71,20 +71,24 @@ class JointPoses:
 
 def _numbers(value: object, field: str, n: int, where: str) -> list[float]:
     """``value`` as a list of ``n`` finite floats (plain Python: this runs per joint)."""
-    if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
-        raise InvalidInput(
-            f"expected `{field}` of {where} to be a list of {n} numbers, got {type(value).__name__}"
-        )
+    if type(value) is not list and type(value) is not tuple:  # JSON arrays skip the ABCs
+        if isinstance(value, (str, bytes, Mapping)) or not hasattr(value, "__len__"):
+            raise InvalidInput(
+                f"expected `{field}` of {where} to be a list of {n} numbers, "
+                f"got {type(value).__name__}"
+            )
     if len(value) != n:  # type: ignore[arg-type]
         raise InvalidInput(
             f"expected `{field}` of {where} to have {n} components, got {len(value)}"  # type: ignore[arg-type]
         )
     out = []
     for i, c in enumerate(value):  # type: ignore[union-attr]
-        if isinstance(c, bool) or not isinstance(c, (Real, np.floating, np.integer)):
-            raise InvalidInput(
-                f"expected `{field}` of {where} to hold numbers, got {type(c).__name__} at [{i}]"
-            )
+        t = type(c)
+        if t is not float and t is not int:  # JSON numbers skip the (slow) ABC check
+            if isinstance(c, bool) or not isinstance(c, (Real, np.floating, np.integer)):
+                raise InvalidInput(
+                    f"expected `{field}` of {where} to hold numbers, got {t.__name__} at [{i}]"
+                )
         f = float(c)
         if not math.isfinite(f):
             raise InvalidInput(f"expected `{field}` of {where} to be finite, got NaN or infinity")
@@ -135,7 +139,7 @@ def parse_matrix(value: object, where: str = "the joint") -> np.ndarray:
 def _read_pose(value: object, where: str) -> tuple[object, float]:
     """A pose's ``(matrix (4, 4), radius)`` or ``((position, unit quaternion), radius)``,
     validated; quaternions are left for one batched conversion."""
-    if not isinstance(value, Mapping):
+    if type(value) is not dict and not isinstance(value, Mapping):
         raise InvalidInput(f"expected {where} to be an object, got {type(value).__name__}")
     if "matrix" in value:
         if "position" in value or "orientation" in value:
@@ -158,9 +162,11 @@ def _read_pose(value: object, where: str) -> tuple[object, float]:
             )
         pose = (p, [c / norm for c in q])
     radius = math.nan
-    if value.get("radius") is not None:
-        r = value["radius"]
-        if isinstance(r, bool) or not isinstance(r, (Real, np.floating, np.integer)):
+    r = value.get("radius")
+    if r is not None:
+        if type(r) is not float and (
+            isinstance(r, bool) or not isinstance(r, (Real, np.floating, np.integer))
+        ):
             raise InvalidInput(
                 f"expected `radius` of {where} to be a number, got {type(r).__name__}"
             )
@@ -192,6 +198,32 @@ def parse_pose(value: object, where: str = "the joint") -> tuple[np.ndarray, flo
     if isinstance(pose, tuple):
         pose = pose_matrix(np.array(pose[0]), np.array(pose[1]))
     return pose, radius
+
+
+# the rotation matrix of a unit quaternion [x, y, z, w] entry by entry (row-major):
+# ``c + k (q_a q_b + σ q_c q_d)``, the arithmetic of cga.quaternion_to_matrix, written
+# on the quaternion's outer product so that a batch takes a handful of array operations
+_QA = np.array([5, 1, 2, 1, 0, 6, 2, 6, 0])  # yy xy xz | xy xx yz | xz yz xx
+_QB = np.array([10, 11, 7, 11, 10, 3, 7, 3, 5])  # zz zw yw | zw zz xw | yw xw yy
+_QSIGN = np.array([1.0, -1.0, 1.0, 1.0, 1.0, -1.0, -1.0, 1.0, 1.0])
+_QK = np.array([-2.0, 2.0, 2.0, 2.0, -2.0, 2.0, 2.0, 2.0, -2.0])
+_QC = np.array([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+_QAB = np.concatenate([_QA, _QB])
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+def _set_pose_matrices(out: np.ndarray, rows, position: np.ndarray, q: np.ndarray) -> None:
+    """``out[rows] = pose_matrix(position, q)`` for ``(n, 3)`` positions and ``(n, 4)``
+    quaternions, with the same arithmetic (bit for bit) in fewer array operations."""
+    n = len(q)
+    q = q / np.sqrt(np.add.reduce(q * q, axis=-1, keepdims=True))  # as np.linalg.norm
+    ab = (q[:, :, None] * q[:, None, :]).reshape(n, 16)[:, _QAB].reshape(n, 2, 9)
+    r = _QC + _QK * (ab[:, 0] + _QSIGN * ab[:, 1])
+    m = np.empty((n, 4, 4))
+    m[:, :3, :3] = r.reshape(n, 3, 3)
+    m[:, :3, 3] = position
+    m[:, 3] = _LAST_ROW
+    out[rows] = m
 
 
 def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True) -> JointPoses:
@@ -240,12 +272,18 @@ def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True
         pose, radii[i] = _read_pose(value, f"joint {name!r}")
         if isinstance(pose, tuple):
             rows.append(i)
-            positions.append(pose[0])
-            quaternions.append(pose[1])
+            positions += pose[0]  # flat lists: one cheap np.array each below
+            quaternions += pose[1]
         else:
             matrices[i] = pose
     if rows:  # one batched conversion for every position/orientation pose
-        matrices[rows] = pose_matrix(np.array(positions), np.array(quaternions))
+        n = len(rows)
+        _set_pose_matrices(
+            matrices,
+            rows,
+            np.array(positions).reshape(n, 3),
+            np.array(quaternions).reshape(n, 4),
+        )
     palm = matrices[NUM_JOINTS] if PALM in joints else None
     return JointPoses(
         matrices=matrices[:NUM_JOINTS],
