@@ -70,14 +70,13 @@ from service.collision.distance import (
 )
 from service.collision.hand import HandCollider
 from service.collision.narrowphase import _cross_rows, _dot_rows, _intersect_rows
-from service.collision.spheres import ball_leaf_pairs
+from service.collision.spheres import ball_leaf_pairs, rigid_parts
 from service.errors import InvalidInput
 
 __all__ = ["DEFAULT_MARGIN", "CollisionResult", "Contact", "NearSegment", "collide"]
 
 #: Default "about to touch" margin, metres.
 DEFAULT_MARGIN = 0.005
-_RIGID_ATOL = 1e-6
 
 
 @dataclass(frozen=True, eq=False)
@@ -163,24 +162,6 @@ class CollisionResult:
     pairs: list[np.ndarray]
     segments: list[np.ndarray]
     timings: dict[str, float] = field(default_factory=dict)
-
-
-def _pose(pose) -> tuple[np.ndarray, np.ndarray]:
-    matrix = np.asarray(pose, dtype=np.float64)
-    if matrix.shape != (4, 4):
-        raise InvalidInput(f"expected an object pose of shape (4, 4), got {matrix.shape}")
-    if not np.isfinite(matrix).all():
-        raise InvalidInput("expected a finite object pose, got NaN or infinity")
-    rotation = matrix[:3, :3]
-    if (
-        np.abs(matrix[3] - [0.0, 0.0, 0.0, 1.0]).max() > _RIGID_ATOL
-        or np.abs(rotation.T @ rotation - np.eye(3)).max() > _RIGID_ATOL
-        or np.linalg.det(rotation) <= 0.0
-    ):
-        raise InvalidInput(
-            "expected a rigid object pose (rotation and translation, last row [0, 0, 0, 1])"
-        )
-    return rotation, matrix[:3, 3]
 
 
 def _group_starts(sorted_ids: np.ndarray) -> np.ndarray:
@@ -564,7 +545,7 @@ def collide(
             obj, pose = item
         except (TypeError, ValueError):
             raise InvalidInput("expected `objects` to hold (ObjectModel, pose) pairs") from None
-        rotation, shift = _pose(pose)
+        rotation, shift = rigid_parts(pose, "an object pose")
         all_pairs.append(np.zeros((0, 2), dtype=np.int64))
         all_segments.append(np.zeros((0, 2, 3)))
         gap = rotation @ obj.tree.centers[0] + shift - root_center

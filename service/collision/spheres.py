@@ -87,6 +87,7 @@ __all__ = [
     "candidate_triangle_pairs",
     "overlapping_leaf_pairs",
     "refit_sphere_tree",
+    "rigid_parts",
     "spheres_overlap",
 ]
 
@@ -511,12 +512,14 @@ def refit_sphere_tree(tree: SphereTree, vertices, faces=None) -> SphereTree:
     return SphereTreeRefitter(tree).refit(vertices)
 
 
-def _rigid(transform) -> tuple[np.ndarray, np.ndarray]:
+def rigid_parts(transform, what: str = "`transform_b_to_a`") -> tuple[np.ndarray, np.ndarray]:
+    """Rotation ``(3, 3)`` and translation ``(3,)`` of a rigid 4×4 matrix, checked;
+    ``what`` names it in the error message."""
     matrix = np.asarray(transform, dtype=np.float64)
     if matrix.shape != (4, 4):
-        raise InvalidInput(f"expected `transform_b_to_a` to have shape (4, 4), got {matrix.shape}")
+        raise InvalidInput(f"expected {what} to have shape (4, 4), got {matrix.shape}")
     if not np.isfinite(matrix).all():
-        raise InvalidInput("expected a finite `transform_b_to_a`, got NaN or infinity")
+        raise InvalidInput(f"expected {what} to be finite, got NaN or infinity")
     rotation = matrix[:3, :3]
     if (
         np.abs(matrix[3] - [0.0, 0.0, 0.0, 1.0]).max() > _RIGID_ATOL
@@ -524,8 +527,7 @@ def _rigid(transform) -> tuple[np.ndarray, np.ndarray]:
         or np.linalg.det(rotation) <= 0.0
     ):
         raise InvalidInput(
-            "expected `transform_b_to_a` to be rigid (rotation and translation, "
-            "last row [0, 0, 0, 1])"
+            f"expected {what} to be rigid (rotation and translation, last row [0, 0, 0, 1])"
         )
     return rotation, matrix[:3, 3]
 
@@ -588,7 +590,7 @@ def overlapping_leaf_pairs(
     if transform_b_to_a is None:
         rotation, shift = np.eye(3), np.zeros(3)
     else:
-        rotation, shift = _rigid(transform_b_to_a)
+        rotation, shift = rigid_parts(transform_b_to_a)
     ia = np.zeros(1, dtype=np.int64)
     ib = np.zeros(1, dtype=np.int64)
     found = []
