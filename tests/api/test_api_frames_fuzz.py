@@ -8,30 +8,13 @@ fields, next to frames that are nearly right (so that the engine's own checks ru
 from __future__ import annotations
 
 import json
-import os
 
 from frames_support import SPHERE
-from hypothesis import HealthCheck, given, settings
+from fuzz_support import FUZZ, JSON, anything, check_never_5xx, numbers, scalars
+from hypothesis import given
 from hypothesis import strategies as st
 
 from service.hand import JOINT_NAMES
-
-JSON = {"content-type": "application/json"}
-
-numbers = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.sampled_from([0.0, -0.0, 1e-300, 1e300, -1e300, 1e7, 0.5, 1.0, 2**63, 1e400]),
-    st.integers(min_value=-(10**30), max_value=10**30),
-    st.integers(min_value=-200, max_value=200),
-)
-scalars = st.one_of(numbers, st.booleans(), st.none(), st.text(max_size=6))
-anything = st.recursive(
-    scalars,
-    lambda kids: st.one_of(
-        st.lists(kids, max_size=4), st.dictionaries(st.text(max_size=6), kids, max_size=4)
-    ),
-    max_leaves=10,
-)
 
 
 def vectors(*sizes: int):
@@ -113,26 +96,16 @@ validate_bodies = st.one_of(
     anything,
 )
 
-_FUZZ = settings(
-    max_examples=int(os.environ.get("CGAHAND_API_FUZZ_EXAMPLES", "80")),
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
 
-
-def _check(response) -> None:
-    assert response.status_code < 500, response.text
-    if response.status_code >= 400:
-        assert response.headers["content-type"].startswith("application/problem+json")
-        assert response.json()["status"] == response.status_code
-
-
-@_FUZZ
+@FUZZ
 @given(body=validate_bodies)
 def test_validate_never_5xx(client, body):
-    _check(client.post("/v1/validate", content=json.dumps(body, allow_nan=True), headers=JSON))
+    check_never_5xx(
+        client.post("/v1/validate", content=json.dumps(body, allow_nan=True), headers=JSON)
+    )
 
 
-@_FUZZ
+@FUZZ
 @given(body=st.one_of(frames, anything))
 def test_session_frames_never_5xx(client, body):
     sid = getattr(client, "_fuzz_session", None)
@@ -140,10 +113,10 @@ def test_session_frames_never_5xx(client, body):
         sid = client.post("/v1/sessions", json={"objects": SPHERE}).json()["session_id"]
         client._fuzz_session = sid
     raw = json.dumps(body, allow_nan=True)
-    _check(client.post(f"/v1/sessions/{sid}/frames", content=raw, headers=JSON))
+    check_never_5xx(client.post(f"/v1/sessions/{sid}/frames", content=raw, headers=JSON))
 
 
-@_FUZZ
+@FUZZ
 @given(body=st.one_of(frames, anything))
 def test_stream_messages_never_break_the_socket(client, body):
     sid = client.post("/v1/sessions", json={}).json()["session_id"]

@@ -8,27 +8,10 @@ hundreds of digits, as well as wrong shapes, wrong types and unknown fields.
 from __future__ import annotations
 
 import json
-import os
 
-from hypothesis import HealthCheck, given, settings
+from fuzz_support import FUZZ, JSON, anything, check_never_5xx, numbers, scalars
+from hypothesis import given
 from hypothesis import strategies as st
-
-JSON = {"content-type": "application/json"}
-
-numbers = st.one_of(
-    st.floats(allow_nan=True, allow_infinity=True),
-    st.sampled_from([0.0, -0.0, 1e-300, 1e300, -1e300, 1e7, 0.05, 2**63, -(2**63)]),
-    st.integers(min_value=-(10**30), max_value=10**30),
-    st.integers(min_value=-3, max_value=12),
-)
-scalars = st.one_of(numbers, st.booleans(), st.none(), st.text(max_size=8))
-anything = st.recursive(
-    scalars,
-    lambda kids: st.one_of(
-        st.lists(kids, max_size=4), st.dictionaries(st.text(max_size=6), kids, max_size=4)
-    ),
-    max_leaves=12,
-)
 
 
 def vectors(size=None):
@@ -67,27 +50,15 @@ bodies = st.one_of(
     anything,
 )
 
-_FUZZ = settings(
-    max_examples=int(os.environ.get("CGAHAND_API_FUZZ_EXAMPLES", "80")),
-    suppress_health_check=[HealthCheck.function_scoped_fixture],
-)
 
-
-def _check(response) -> None:
-    assert response.status_code < 500, response.text
-    if response.status_code >= 400:
-        assert response.headers["content-type"].startswith("application/problem+json")
-        assert response.json()["status"] == response.status_code
-
-
-@_FUZZ
+@FUZZ
 @given(body=bodies)
 def test_json_bodies_never_5xx(client, body):
     raw = json.dumps(body, allow_nan=True)
-    _check(client.post("/v1/objects", content=raw, headers=JSON))
+    check_never_5xx(client.post("/v1/objects", content=raw, headers=JSON))
 
 
-@_FUZZ
+@FUZZ
 @given(
     raw=st.one_of(
         st.binary(max_size=64),
@@ -96,10 +67,10 @@ def test_json_bodies_never_5xx(client, body):
     )
 )
 def test_raw_bytes_never_5xx(client, raw):
-    _check(client.post("/v1/objects", content=raw, headers=JSON))
+    check_never_5xx(client.post("/v1/objects", content=raw, headers=JSON))
 
 
-@_FUZZ
+@FUZZ
 @given(
     name=st.text(max_size=10),
     friction=st.one_of(st.text(max_size=6), numbers.map(str)),
@@ -112,4 +83,4 @@ def test_multipart_never_5xx(client, name, friction, filename, data):
     r = client.post(
         "/v1/objects", files={"file": (filename, data)}, data={"name": name, "friction": friction}
     )
-    _check(r)
+    check_never_5xx(r)
