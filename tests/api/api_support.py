@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
+import sys
+import time
 import warnings
 from pathlib import Path
+
+import httpx
 
 from api.settings import Settings
 
@@ -59,3 +64,50 @@ def server_env(**values: str) -> dict[str, str]:
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.update(values)
     return env
+
+
+def serve(data_dir: Path, port: int, **extra: str) -> subprocess.Popen:
+    """Start ``cgahand serve`` on a loopback port with its store in ``data_dir``."""
+    env = server_env(
+        CGAHAND_DATA_DIR=str(data_dir),
+        CGAHAND_PORT=str(port),
+        CGAHAND_HOST="127.0.0.1",
+        CGAHAND_LOG_LEVEL="warning",
+        **extra,
+    )
+    return subprocess.Popen(
+        [sys.executable, "-m", "api.cli", "serve"],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
+
+
+def wait_ready(proc: subprocess.Popen, base: str, timeout: float = 30.0) -> None:
+    """Wait for ``/readyz``; fail with the server's output if it exits first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            out = proc.stdout.read().decode(errors="replace") if proc.stdout else ""
+            raise AssertionError(f"server exited with {proc.returncode}:\n{out}")
+        try:
+            if httpx.get(f"{base}/readyz", timeout=1.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.1)
+    raise AssertionError(f"server not ready after {timeout} s")
+
+
+def stop(proc: subprocess.Popen) -> None:
+    """Terminate (then kill) a server started by :func:`serve`."""
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=10)
+    if proc.stdout:
+        proc.stdout.close()

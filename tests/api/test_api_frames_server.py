@@ -6,11 +6,10 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import httpx
 import pytest
-from api_support import ROOT, free_port, server_env
+from api_support import ROOT, free_port, serve, server_env, stop, wait_ready
 from frames_support import SPHERE, assert_same_results, grasp_release_frames, jsonl
 
 from api.schemas.frames import EXAMPLE_FRAME
@@ -26,45 +25,17 @@ pytestmark = pytest.mark.slow
 def server(tmp_path_factory):
     port = free_port()
     base = f"http://127.0.0.1:{port}"
-    env = server_env(
-        CGAHAND_DATA_DIR=str(tmp_path_factory.mktemp("data")),
-        CGAHAND_PORT=str(port),
-        CGAHAND_HOST="127.0.0.1",
-        CGAHAND_LOG_LEVEL="warning",
+    proc = serve(
+        tmp_path_factory.mktemp("data"),
+        port,
         CGAHAND_API_KEY=KEY,
         CGAHAND_MAX_WS_MESSAGE_BYTES="4096",
     )
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "api.cli", "serve"],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-    )
     try:
-        deadline = time.monotonic() + 30
-        while True:
-            if proc.poll() is not None:
-                out = proc.stdout.read().decode(errors="replace") if proc.stdout else ""
-                raise AssertionError(f"server exited with {proc.returncode}:\n{out}")
-            try:
-                if httpx.get(f"{base}/readyz", timeout=1.0).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                raise AssertionError("server not ready after 30 s")
-            time.sleep(0.1)
+        wait_ready(proc, base)
         yield base
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-        if proc.stdout:
-            proc.stdout.close()
+        stop(proc)
 
 
 def test_a_frame_over_http_and_over_a_websocket(server):

@@ -4,67 +4,22 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
 import pytest
-from api_support import ROOT, free_port, server_env
+from api_support import ROOT, free_port, serve, server_env, stop, wait_ready
 
 pytestmark = pytest.mark.slow
-
-
-def _serve(data_dir: Path, port: int, **extra: str) -> subprocess.Popen:
-    env = server_env(
-        CGAHAND_DATA_DIR=str(data_dir),
-        CGAHAND_PORT=str(port),
-        CGAHAND_HOST="127.0.0.1",
-        CGAHAND_LOG_LEVEL="warning",
-        **extra,
-    )
-    return subprocess.Popen(
-        [sys.executable, "-m", "api.cli", "serve"],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-    )
-
-
-def _wait_ready(proc: subprocess.Popen, base: str, timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            out = proc.stdout.read().decode(errors="replace") if proc.stdout else ""
-            raise AssertionError(f"server exited with {proc.returncode}:\n{out}")
-        try:
-            if httpx.get(f"{base}/readyz", timeout=1.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.1)
-    raise AssertionError(f"server not ready after {timeout} s")
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=10)
-    if proc.stdout:
-        proc.stdout.close()
 
 
 def test_object_survives_a_process_restart(tmp_path):
     port = free_port()
     base = f"http://127.0.0.1:{port}"
     headers = {"X-API-Key": "k-123"}
-    proc = _serve(tmp_path, port, CGAHAND_API_KEY="k-123")
+    proc = serve(tmp_path, port, CGAHAND_API_KEY="k-123")
     try:
-        _wait_ready(proc, base)
+        wait_ready(proc, base)
         assert httpx.get(f"{base}/v1/objects", timeout=5).status_code == 401
         r = httpx.post(
             f"{base}/v1/objects",
@@ -75,21 +30,21 @@ def test_object_survives_a_process_restart(tmp_path):
         assert r.status_code == 201, r.text
         created = r.json()
     finally:
-        _stop(proc)
+        stop(proc)
     assert proc.returncode in (0, -15)  # uvicorn re-raises SIGTERM after a clean shutdown
 
     port = free_port()
     base = f"http://127.0.0.1:{port}"
-    proc = _serve(tmp_path, port, CGAHAND_API_KEY="k-123")
+    proc = serve(tmp_path, port, CGAHAND_API_KEY="k-123")
     try:
-        _wait_ready(proc, base)
+        wait_ready(proc, base)
         again = httpx.get(f"{base}/v1/objects/{created['id']}", headers=headers, timeout=5)
         assert again.status_code == 200, again.text
         assert again.json()["triangles"] == created["triangles"]
         assert again.json()["name"] == "cup"
         assert "cgahand_objects 4" in httpx.get(f"{base}/metrics", timeout=5).text
     finally:
-        _stop(proc)
+        stop(proc)
 
 
 def _run_cli(tmp_path: Path, **env: str) -> subprocess.CompletedProcess:
