@@ -195,17 +195,19 @@ def hand_frame(joint_poses: object, handedness: str) -> np.ndarray:
     origin = p[WRIST]
     distal = p[_MCP].mean(axis=0) - origin
     knuckles = 0.5 * (p[_MCP[0]] + p[_MC[0]]) - 0.5 * (p[_MCP[3]] + p[_MC[3]])  # ulnar→radial
-    n_d = np.linalg.norm(distal)
+    n_d = np.sqrt(distal @ distal)
     if n_d < 1e-3:
         raise InvalidInput("expected the MCP joints to be away from the wrist, got < 1 mm")
     z = -distal / n_d
-    radial = knuckles - np.dot(knuckles, z) * z
-    n_r = np.linalg.norm(radial)
+    radial = knuckles - (knuckles @ z) * z
+    n_r = np.sqrt(radial @ radial)
     if n_r < 1e-3:
         raise InvalidInput("expected the index and little fingers apart, got < 1 mm")
     radial /= n_r
     x = -radial if handedness == "right" else radial
-    y = np.cross(z, x)
+    y = np.array(
+        [z[1] * x[2] - z[2] * x[1], z[2] * x[0] - z[0] * x[2], z[0] * x[1] - z[1] * x[0]]
+    )  # z × x
     out = np.eye(4)
     out[:3, 0], out[:3, 1], out[:3, 2], out[:3, 3] = x, y, z, origin
     return out

@@ -105,7 +105,7 @@ _MODEL_ARRAYS: weakref.WeakKeyDictionary[HandModel, tuple] = weakref.WeakKeyDict
 
 
 def _model_arrays(model: HandModel) -> tuple:
-    """Contiguous face columns, labels and the normal sign of a model (cached)."""
+    """Contiguous face corner rows (3, F), labels and the normal sign of a model (cached)."""
     got = _MODEL_ARRAYS.get(model)
     if got is None:
         f = model.faces
@@ -113,9 +113,10 @@ def _model_arrays(model: HandModel) -> tuple:
         # handedness (left-handed on a right hand) and with an inward-wound mesh
         sign = winding_sign(model) * (-1.0 if model.handedness == "right" else 1.0)
         got = (
-            np.ascontiguousarray(f[:, 0]), np.ascontiguousarray(f[:, 1]),
-            np.ascontiguousarray(f[:, 2]), np.ascontiguousarray(model.face_labels), sign,
-        )  # fmt: skip
+            np.ascontiguousarray(f.T, dtype=np.int64),
+            np.ascontiguousarray(model.face_labels, dtype=np.int64),
+            sign,
+        )
         _MODEL_ARRAYS[model] = got
     return got
 
@@ -231,7 +232,7 @@ def segment_fractions(
     views = [view_matrix(view) for view in planes]
     v = _check_vertices(model, skinned_vertices)
     frame = hand_frame(joint_poses, model.handedness)
-    i0, i1, i2, labels, sign = _model_arrays(model)
+    corners, labels, sign = _model_arrays(model)
     rows = _anatomical_rows(v, frame, model.handedness)  # (3, V)
     out = np.zeros((len(SEGMENT_LABELS), len(planes)))
     for k, rot in enumerate(views):
@@ -243,7 +244,7 @@ def segment_fractions(
         det = (r0[1] * r1[2] - r0[2] * r1[1]) * r2[0] + (r0[2] * r1[0] - r0[0] * r1[2]) * r2[1]
         det += (r0[0] * r1[1] - r0[1] * r1[0]) * r2[2]
         orientation = 1 if det * sign > 0 else -1
-        cov = _rasterize(uvd, i0, i1, i2, labels, orientation, resolution,
+        cov = _rasterize(uvd, corners, labels, orientation, resolution,
                          len(SEGMENT_LABELS), False)  # fmt: skip
         out[:, k] = cov.fraction
     return out

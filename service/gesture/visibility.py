@@ -19,9 +19,10 @@ The pixel grid is anchored to the hand frame's origin, so a global rigid motion 
 hand gives the same pixels, and the image axes are anatomical
 (:mod:`service.gesture.frame`), so a mirrored hand gives them too.
 
-Everything is vectorised numpy: every triangle's pixel-centre candidates in its
-bounding box are enumerated in one flat array, tested, and reduced by
-``np.minimum.at`` on ``depth_rank * 32 + label``.
+The rasteriser is a compiled loop (:data:`service.jit.kernel`): every triangle's
+pixel centres in its bounding box are tested, and each pixel keeps the smallest
+``depth_rank * 32 + label`` (depth quantised to 10 µm from the nearest covered point,
+so that the nearest label wins and exact ties go to the lower label).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import numpy as np
 
 from service.errors import InvalidInput
 from service.hand.model import HandModel
+from service.jit import kernel
 
 __all__ = ["DEFAULT_RESOLUTION", "LabelCoverage", "rasterize_labels", "winding_sign"]
 
@@ -140,91 +142,141 @@ def rasterize_labels(
         raise InvalidInput(f"expected `uvd` of shape (V, 3) or (3, V), got {pts.shape}")
     rows = pts if pts.shape[0] == 3 and pts.shape[1] != 3 else pts.T
     f = np.asarray(faces)
-    return _rasterize(
-        rows, f[:, 0], f[:, 1], f[:, 2], np.asarray(labels), orientation, resolution,
-        num_labels, keep_ids,
-    )  # fmt: skip
+    return _rasterize(rows, f.T, np.asarray(labels), orientation, resolution, num_labels, keep_ids)
 
 
-def _rasterize(rows, i0, i1, i2, labels, orientation, resolution, num_labels, keep_ids):
-    empty = np.zeros(num_labels, dtype=np.int64)
-    none = LabelCoverage(empty, empty.copy(), np.full((0, 0), -1), np.zeros(2, np.int64))
-    scale = 1.0 / resolution
-    pu_all = rows[0] * scale - 0.5  # pixel centres at integers
-    pv_all = rows[1] * scale - 0.5
-    d_all = rows[2]
-    ua, ub, uc = pu_all[i0], pu_all[i1], pu_all[i2]
-    va, vb, vc = pv_all[i0], pv_all[i1], pv_all[i2]
-    e1u, e1v, e2u, e2v = ub - ua, vb - va, uc - ua, vc - va
-    den = e1u * e2v - e1v * e2u  # twice the signed area, pixels²
-    u0 = np.ceil(np.minimum(np.minimum(ua, ub), uc))
-    v0 = np.ceil(np.minimum(np.minimum(va, vb), vc))
-    nu = np.floor(np.maximum(np.maximum(ua, ub), uc)) - u0 + 1
-    nv = np.floor(np.maximum(np.maximum(va, vb), vc)) - v0 + 1
-    drawn = (nu > 0) & (nv > 0)
-    if orientation > 0:
-        drawn &= den > 1e-12
-    elif orientation < 0:
-        drawn &= den < -1e-12
-    else:
-        drawn &= np.abs(den) > 1e-12
-    keep = np.flatnonzero(drawn)
-    if len(keep) == 0:
-        return none
-    u0, v0, nu, nv = u0[keep], v0[keep], nu[keep], nv[keep]
-    inv = 1.0 / den[keep]
-    ua, va, lab = ua[keep], va[keep], labels[keep]
-    e1u, e1v, e2u, e2v = e1u[keep], e1v[keep], e2u[keep], e2v[keep]
-    da = d_all[i0[keep]]
-    gb, gc = d_all[i1[keep]] - da, d_all[i2[keep]] - da
-    # barycentric weights of vertices b and c (hence the depth) are affine in the pixel
-    # offsets (i, j) from the bounding-box corner (u0, v0)
-    bu, bv = e2v * inv, -e2u * inv
-    cu, cv = -e1v * inv, e1u * inv
-    du0, dv0 = u0 - ua, v0 - va
-    b0 = du0 * bu + dv0 * bv
-    c0 = du0 * cu + dv0 * cv
-    ou, ov = u0.min(), v0.min()
-    w = int((u0 + nu).max() - ou)
-    h = int((v0 + nv).max() - ov)
-    npix = w * h
-    # one flat array of (triangle, pixel) candidates over every bounding box
-    n = (nu * nv).astype(np.int64)
-    t = np.repeat(np.arange(len(keep)), n)
-    local = np.arange(len(t), dtype=np.float64) - np.repeat(np.cumsum(n) - n, n)
-    nut = nu[t]
-    oj = np.floor((local + 0.5) / nut)
-    oi = local - oj * nut
-    lb = b0[t] + bu[t] * oi + bv[t] * oj
-    lc = c0[t] + cu[t] * oi + cv[t] * oj
-    inside = np.flatnonzero((lb >= -_EPS) & (lc >= -_EPS) & (lb + lc <= 1.0 + _EPS))
-    if len(inside) == 0:
-        return none
-    t, oi, oj, lb, lc = t[inside], oi[inside], oj[inside], lb[inside], lc[inside]
-    depth = da[t] + lb * gb[t] + lc * gc[t]
-    base = (v0 - ov) * w + (u0 - ou)
-    pix = (base[t] + oj * w + oi).astype(np.int64)
-    cl = lab[t]
-    rank = ((depth.max() - depth) * (1.0 / _DEPTH_STEP)).astype(np.int64)  # 0 = nearest
-    key = rank * _LABEL_BITS + cl
-    # per-label coverage bitmaps, rows padded to whole 8-byte words so that a popcount
-    # of the uint64 view counts the True bytes
-    stride = -(-npix // 8) * 8
-    cov = np.zeros(num_labels * stride, dtype=bool)
-    cov[cl * stride + pix] = True
-    projected = np.bitwise_count(cov.view(np.uint64).reshape(num_labels, stride // 8)).sum(
-        axis=1, dtype=np.int64
+def _rasterize(rows, corners, labels, orientation, resolution, num_labels, keep_ids):
+    """:func:`rasterize_labels` on component rows ``(3, V)`` and corner rows ``(3, F)``."""
+    projected, visible, ids, origin = _id_buffer(
+        np.ascontiguousarray(rows, dtype=np.float64),
+        np.ascontiguousarray(corners, dtype=np.int64),
+        np.ascontiguousarray(labels, dtype=np.int64),
+        1.0 / resolution,
+        int(orientation),
+        int(num_labels),
     )
-    sentinel = np.iinfo(np.int64).max
-    buf = np.full(npix, sentinel, dtype=np.int64)
-    np.minimum.at(buf, pix, key)
-    hit = buf != sentinel
-    top = buf[hit] % _LABEL_BITS
-    visible = np.bincount(top, minlength=num_labels)
-    if keep_ids:
-        ids = np.full(npix, -1, dtype=np.int64)
-        ids[hit] = top
-        ids = ids.reshape(h, w)
-    else:
+    if not keep_ids:
         ids = np.full((0, 0), -1)
-    return LabelCoverage(projected, visible, ids, np.array([ou, ov], dtype=np.int64))
+    return LabelCoverage(projected, visible, ids, origin)
+
+
+_EMPTY_KEY = np.iinfo(np.int64).max
+
+
+@kernel
+def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
+    """The ID buffer of triangles: ``uvd`` (3, V) metres, ``corners`` (3, F) vertex ids.
+
+    Coordinates are taken in pixel units, ``u * scale - 1/2`` (pixel centres at
+    integers).
+    Three passes: (1) cull and bound every triangle (its pixel-centre box); (2) test
+    each box's pixel centres (barycentric weights of corners b and c, affine in the
+    offsets from the box corner, inside when both are >= -eps and sum to <= 1 + eps)
+    and keep the covered ones with their depth; (3) reduce per pixel to the smallest
+    ``depth_rank * 32 + label`` (rank 0 = nearest) and count, per label, covered and
+    winning pixels. Returns ``(projected, visible, ids (H, W), origin (2,))``.
+    """
+    pu = uvd[0] * scale - 0.5
+    pv = uvd[1] * scale - 0.5
+    depth = uvd[2]
+    i0, i1, i2 = corners[0], corners[1], corners[2]
+    n_faces = i0.shape[0]
+    projected = np.zeros(num_labels, np.int64)
+    visible = np.zeros(num_labels, np.int64)
+    none = (projected, visible, np.full((0, 0), -1, np.int64), np.zeros(2, np.int64))
+    box = np.empty((n_faces, 4))  # u0, v0 (first pixel centre), nu, nv (counts)
+    kept = np.empty(n_faces, np.int64)
+    n_kept = 0
+    n_candidates = 0
+    ou = np.inf
+    ov = np.inf
+    u_end = -np.inf
+    v_end = -np.inf
+    for f in range(n_faces):
+        a, b, c = i0[f], i1[f], i2[f]
+        ua, ub, uc = pu[a], pu[b], pu[c]
+        va, vb, vc = pv[a], pv[b], pv[c]
+        den = (ub - ua) * (vc - va) - (vb - va) * (uc - ua)  # twice the signed area
+        if orientation > 0:
+            if not den > 1e-12:
+                continue
+        elif orientation < 0:
+            if not den < -1e-12:
+                continue
+        elif not abs(den) > 1e-12:
+            continue
+        u0 = np.ceil(min(min(ua, ub), uc))
+        v0 = np.ceil(min(min(va, vb), vc))
+        nu = np.floor(max(max(ua, ub), uc)) - u0 + 1
+        nv = np.floor(max(max(va, vb), vc)) - v0 + 1
+        if nu > 0 and nv > 0:
+            kept[n_kept] = f
+            n_kept += 1
+            box[f, 0], box[f, 1], box[f, 2], box[f, 3] = u0, v0, nu, nv
+            n_candidates += int(nu) * int(nv)
+            ou = min(ou, u0)
+            ov = min(ov, v0)
+            u_end = max(u_end, u0 + nu)
+            v_end = max(v_end, v0 + nv)
+    if n_kept == 0:
+        return none
+    w = int(u_end - ou)
+    h = int(v_end - ov)
+    n_pix = w * h
+    cand_pix = np.empty(n_candidates, np.int64)
+    cand_depth = np.empty(n_candidates)
+    cand_label = np.empty(n_candidates, np.int64)
+    n = 0
+    nearest = -np.inf
+    for k in range(n_kept):
+        f = kept[k]
+        a, b, c = i0[f], i1[f], i2[f]
+        ua, va = pu[a], pv[a]
+        e1u, e1v = pu[b] - ua, pv[b] - va
+        e2u, e2v = pu[c] - ua, pv[c] - va
+        inv = 1.0 / (e1u * e2v - e1v * e2u)
+        bu, bv = e2v * inv, -e2u * inv
+        cu, cv = -e1v * inv, e1u * inv
+        u0, v0 = box[f, 0], box[f, 1]
+        du0, dv0 = u0 - ua, v0 - va
+        b0 = du0 * bu + dv0 * bv
+        c0 = du0 * cu + dv0 * cv
+        da = depth[a]
+        gb, gc = depth[b] - da, depth[c] - da
+        label = labels[f]
+        base = (v0 - ov) * w + (u0 - ou)
+        for jj in range(int(box[f, 3])):
+            oj = float(jj)
+            for ii in range(int(box[f, 2])):
+                oi = float(ii)
+                lb = b0 + bu * oi + bv * oj
+                lc = c0 + cu * oi + cv * oj
+                if lb >= -_EPS and lc >= -_EPS and lb + lc <= 1.0 + _EPS:
+                    d = da + lb * gb + lc * gc
+                    nearest = max(nearest, d)
+                    cand_pix[n] = int(base + oj * w + oi)
+                    cand_depth[n] = d
+                    cand_label[n] = label
+                    n += 1
+    if n == 0:
+        return none
+    best = np.full(n_pix, _EMPTY_KEY, np.int64)
+    covered = np.zeros(num_labels * n_pix, np.bool_)
+    for q in range(n):
+        pix, label = cand_pix[q], cand_label[q]
+        key = int((nearest - cand_depth[q]) * (1.0 / _DEPTH_STEP)) * _LABEL_BITS + label
+        if key < best[pix]:
+            best[pix] = key
+        cell = label * n_pix + pix
+        if not covered[cell]:
+            covered[cell] = True
+            projected[label] += 1
+    ids = np.full(n_pix, -1, np.int64)
+    for q in range(n_pix):
+        if best[q] != _EMPTY_KEY:
+            top = best[q] % _LABEL_BITS
+            visible[top] += 1
+            ids[q] = top
+    origin = np.empty(2, np.int64)
+    origin[0], origin[1] = int(ou), int(ov)
+    return projected, visible, ids.reshape(h, w), origin
