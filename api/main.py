@@ -30,6 +30,7 @@ from fastapi.openapi.utils import get_openapi
 from pydantic.json_schema import models_json_schema
 from starlette.concurrency import run_in_threadpool
 
+from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware
 from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
@@ -170,6 +171,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         v1.include_router(router)
     app.include_router(v1)
 
+    # innermost: inside CORS, the API key, the body limit and the metrics
+    app.add_middleware(FramePostFastPath, sessions=lambda: getattr(app.state, "sessions", None))
     if settings.cors_origin_list:
         app.add_middleware(
             CORSMiddleware,

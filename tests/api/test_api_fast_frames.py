@@ -1,0 +1,181 @@
+"""The fast path of ``POST /v1/sessions/{id}/frames``: it answers accepted frames and
+hands everything else, body included, to the application."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import pytest
+from api_support import assert_problem
+from frames_support import SPHERE, angles_frame, grasp_release_frames
+
+from api.fast_frames import FramePostFastPath
+
+
+def _new_session(client) -> str:
+    r = client.post("/v1/sessions", json={"objects": SPHERE})
+    assert r.status_code == 201, r.text
+    return r.json()["session_id"]
+
+
+def _without_timing(result: dict) -> dict:
+    return {k: v for k, v in result.items() if k not in ("timing_ms", "type")}
+
+
+def test_http_frames_match_the_websocket_route(client):
+    """The fast path (HTTP) and the route's own code (WebSocket) give the same results."""
+    frames = grasp_release_frames()
+    http_sid, ws_sid = _new_session(client), _new_session(client)
+    over_http = []
+    for frame in frames:
+        r = client.post(f"/v1/sessions/{http_sid}/frames", json=frame)
+        assert r.status_code == 200, r.text
+        assert r.headers["content-type"] == "application/json"
+        over_http.append(r.json())
+    with client.websocket_connect(f"/v1/sessions/{ws_sid}/stream") as ws:
+        over_ws = []
+        for frame in frames:
+            ws.send_text(json.dumps(frame))
+            over_ws.append(json.loads(ws.receive_text()))
+    assert [r["hand_state"] for r in over_http] == [r["hand_state"] for r in over_ws]
+    assert "manipulating" in {r["hand_state"] for r in over_http}
+    for a, b in zip(over_http, over_ws, strict=True):
+        assert _without_timing(a) == _without_timing(b)
+    detail = client.get(f"/v1/sessions/{http_sid}").json()
+    assert detail["frames"] == len(frames)
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "contains"),
+    [
+        (b"{not json", 400, "JSON"),
+        (json.dumps({"hand": {"handedness": "right"}}).encode(), 422, None),
+        (b'{"hand": {"handedness": "right", "angles": {}}, "timestamp_ms": 1e400}', 422, None),
+    ],
+)  # fmt: skip
+def test_bad_frames_get_the_applications_problems(client, body, status, contains):
+    sid = _new_session(client)
+    r = client.post(
+        f"/v1/sessions/{sid}/frames", content=body, headers={"content-type": "application/json"}
+    )
+    assert_problem(r, status, contains=contains)
+    ok = client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.5))
+    assert ok.status_code == 200 and ok.json()["frame"] == 0  # the session lost nothing
+
+
+def test_engine_errors_and_unknown_sessions_get_the_applications_problems(client):
+    sid = _new_session(client)
+    assert client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 100.0)).is_success
+    r = client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.3, 50.0))
+    assert_problem(r, 422, contains="back in time")
+    assert client.get(f"/v1/sessions/{sid}").json()["frames"] == 1
+    assert_problem(client.post("/v1/sessions/nope/frames", json=angles_frame(0.2)), 404)
+
+
+# -- the middleware on its own, around a recording application ---------------------------
+
+
+class _Recorder:
+    """An ASGI app that records what reached it (the body it was given) and answers 299."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, bytes]] = []
+
+    async def __call__(self, scope, receive, send):
+        body = b""
+        while True:
+            message = await receive()
+            body += message.get("body", b"")
+            if not message.get("more_body", False):
+                break
+        self.calls.append((scope["path"], body))
+        await send({"type": "http.response.start", "status": 299, "headers": []})
+        await send({"type": "http.response.body", "body": b"app"})
+
+
+class _Entry:
+    def __init__(self, fail: bool = False) -> None:
+        self.fail, self.frames = fail, 0
+
+    def process(self, frame):
+        if self.fail:
+            raise ValueError("engine failure")
+        self.frames += 1
+        return _Result(frame)
+
+
+class _Result:
+    def __init__(self, frame) -> None:
+        self.frame = frame
+
+    def as_dict(self) -> dict:
+        return {"ok": True, "hand": self.frame["hand"]["handedness"]}
+
+
+class _Store:
+    def __init__(self, **entries) -> None:
+        self.entries = entries
+
+    def get(self, session_id: str, *, touch: bool = False):
+        if session_id not in self.entries:
+            raise LookupError(session_id)
+        return self.entries[session_id]
+
+
+def _call(app, method, path, body, chunks=1, content_type=b"application/json"):
+    size = -(-len(body) // chunks) if body else 1
+    parts = [body[i : i + size] for i in range(0, len(body), size)] or [b""]
+    messages = [
+        {"type": "http.request", "body": p, "more_body": i < len(parts) - 1}
+        for i, p in enumerate(parts)
+    ]
+    sent = []
+
+    async def receive():
+        return messages.pop(0) if messages else {"type": "http.disconnect"}
+
+    async def send(message):
+        sent.append(message)
+
+    headers = [(b"content-type", content_type)] if content_type else []
+    scope = {"type": "http", "method": method, "path": path, "headers": headers}
+    asyncio.run(app(scope, receive, send))
+    return sent[0]["status"], b"".join(m.get("body", b"") for m in sent[1:])
+
+
+FRAME = json.dumps(angles_frame(0.5)).encode()
+
+
+def test_an_accepted_frame_never_reaches_the_application():
+    inner, entry = _Recorder(), _Entry()
+    app = FramePostFastPath(inner, lambda: _Store(s1=entry))
+    status, body = _call(app, "POST", "/v1/sessions/s1/frames", FRAME, chunks=3)
+    assert (status, json.loads(body)) == (200, {"ok": True, "hand": "right"})
+    assert inner.calls == [] and entry.frames == 1
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "body", "content_type", "store"),
+    [
+        ("GET", "/v1/sessions/s1/frames", b"", b"application/json", True),
+        ("POST", "/v1/sessions/s1", FRAME, b"application/json", True),
+        ("POST", "/v1/sessions/s1/frames/x", FRAME, b"application/json", True),
+        ("POST", "/v1/sessions/s1/frames", FRAME, b"text/plain", True),
+        ("POST", "/v1/sessions/s1/frames", FRAME, None, True),
+        ("POST", "/v1/sessions/s1/frames", FRAME, b"application/json", False),
+        ("POST", "/v1/sessions/other/frames", FRAME, b"application/json", True),
+        ("POST", "/v1/sessions/s1/frames", b"{broken", b"application/json", True),
+        ("POST", "/v1/sessions/s1/frames", b'{"hand": 3}', b"application/json", True),
+        ("POST", "/v1/sessions/bad/frames", FRAME, b"application/json", True),
+    ],
+)
+def test_everything_else_reaches_the_application_with_its_body(
+    method, path, body, content_type, store
+):
+    inner = _Recorder()
+    entries = _Store(s1=_Entry(), bad=_Entry(fail=True))
+    app = FramePostFastPath(inner, lambda: entries if store else None)
+    status, answer = _call(app, method, path, body, chunks=2, content_type=content_type)
+    assert (status, answer) == (299, b"app")
+    assert inner.calls == [(path, body)]
