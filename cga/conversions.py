@@ -93,24 +93,22 @@ def matrix_to_quaternion(m: object) -> np.ndarray:
     """Unit quaternions ``(..., 4)`` ``[x, y, z, w]`` of rotation matrices (Shepperd's method)."""
     m = as_array(m, "matrix", (3, 3))
     _check_rotation(m, "matrix")
-    tr = np.trace(m, axis1=-2, axis2=-1)
-    diag = np.diagonal(m, axis1=-2, axis2=-1)
-    # choose the largest of 4w², 4x², 4y², 4z² for a well-conditioned square root
-    cand = np.concatenate([diag, tr[..., None]], axis=-1)
-    k = np.argmax(cand, axis=-1)
-    q = np.empty(m.shape[:-2] + (4,))
-    m00, m11, m22 = diag[..., 0], diag[..., 1], diag[..., 2]
-    m01, m02, m10 = m[..., 0, 1], m[..., 0, 2], m[..., 1, 0]
-    m12, m20, m21 = m[..., 1, 2], m[..., 2, 0], m[..., 2, 1]
-    rows = [
-        np.stack([1 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12], -1),
-        np.stack([m01 + m10, 1 - m00 + m11 - m22, m12 + m21, m02 - m20], -1),
-        np.stack([m02 + m20, m12 + m21, 1 - m00 - m11 + m22, m10 - m01], -1),
-        np.stack([m21 - m12, m02 - m20, m10 - m01, 1 + tr], -1),
-    ]
-    for i, row in enumerate(rows):
-        sel = k == i
-        q[sel] = row[sel]
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = np.moveaxis(
+        m.reshape(m.shape[:-2] + (9,)), -1, 0
+    )
+    tr = m00 + m11 + m22
+    # the candidate quaternions (times 4x, 4y, 4z, 4w); take the one with the largest
+    # of 4x², 4y², 4z², 4w² for a well-conditioned square root
+    candidates = np.array(
+        [
+            [1 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12],
+            [m01 + m10, 1 - m00 + m11 - m22, m12 + m21, m02 - m20],
+            [m02 + m20, m12 + m21, 1 - m00 - m11 + m22, m10 - m01],
+            [m21 - m12, m02 - m20, m10 - m01, 1 + tr],
+        ]
+    )  # (4, 4, ...)
+    k = np.argmax(np.array([m00, m11, m22, tr]), axis=0)
+    q = np.moveaxis(np.take_along_axis(candidates, k[None, None], axis=0)[0], 0, -1)
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
     return q
 

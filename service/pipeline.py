@@ -411,7 +411,6 @@ class Session:
         for oid, pose in update.held.items():
             self.objects[oid].pose = pose
         ev.timing["state"] = 1e3 * (time.perf_counter() - t_state)
-        ev.timing["total"] = 1e3 * (time.perf_counter() - t0)
         index = self.frames
         self.frames += 1
         self.valid_frames += int(ev.primary.valid)
@@ -421,11 +420,12 @@ class Session:
             self.events.append({**e, "frame": index})
         for c in ev.contacts:
             self.segment_frames[c.finger if c.segment is None else f"{c.finger}-{c.segment}"] += 1
-        self.timing_totals.update(ev.timing)
         placed = [
             {"object_id": o.id, "held": o.id in update.held, "pose": pose_dict(o.pose)}
             for o in ordered
         ]
+        ev.timing["total"] = 1e3 * (time.perf_counter() - t0)  # the whole call
+        self.timing_totals.update(ev.timing)
         return ev.result(
             index,
             ts,

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import json
 import math
+import weakref
 from collections.abc import Mapping
 from functools import lru_cache
 from numbers import Real
@@ -221,22 +222,36 @@ def angles_to_poses(
     """
     if wrist is None:
         wrist = model.bind[WRIST]
-    wrist = np.asarray(wrist, dtype=np.float64)
-    if wrist.shape != (4, 4):
-        raise InvalidInput(f"expected `wrist` to be a 4x4 matrix, got shape {wrist.shape}")
-    if not bool(is_rigid(wrist, atol=1e-4)):
-        raise InvalidInput("expected `wrist` to be a rigid transform (orthonormal, det +1)")
-    rot = local_rotations(angles, model.handedness)
-    bind = model.bind
-    inv = invert_rigid(bind)
+    else:
+        wrist = np.asarray(wrist, dtype=np.float64)
+        if wrist.shape != (4, 4):
+            raise InvalidInput(f"expected `wrist` to be a 4x4 matrix, got shape {wrist.shape}")
+        if not bool(is_rigid(wrist, atol=1e-4)):
+            raise InvalidInput("expected `wrist` to be a rigid transform (orthonormal, det +1)")
+    # each joint's pose from its parent's: (bind_parent⁻¹ · bind_j) · L_j, all at once
+    step = _bone_offsets(model).copy()
+    step[:, :3, :3] = step[:, :3, :3] @ local_rotations(angles, model.handedness)
     poses = np.empty((NUM_JOINTS, 4, 4))
     for j in range(NUM_JOINTS):  # parents precede children in WebXR order
         p = PARENTS[j]
-        base = wrist if p < 0 else poses[p] @ (inv[p] @ bind[j])
-        local = np.eye(4)
-        local[:3, :3] = rot[j]
-        poses[j] = base @ local
+        poses[j] = (wrist if p < 0 else poses[p]) @ step[j]
     return poses
+
+
+_OFFSETS: weakref.WeakKeyDictionary[HandModel, np.ndarray] = weakref.WeakKeyDictionary()
+
+
+def _bone_offsets(model: HandModel) -> np.ndarray:
+    """(25, 4, 4) ``bind_parent⁻¹ · bind_j`` (identity for the wrist), cached per model."""
+    got = _OFFSETS.get(model)
+    if got is None:
+        bind = model.bind
+        parents = np.array([max(p, 0) for p in PARENTS])
+        got = invert_rigid(bind)[parents] @ bind
+        got[[j for j, p in enumerate(PARENTS) if p < 0]] = np.eye(4)
+        got.flags.writeable = False
+        _OFFSETS[model] = got
+    return got
 
 
 def list_presets() -> list[str]:

@@ -70,9 +70,10 @@ def test_joint_poses_and_angles_give_the_same_verdict():
         (c.finger, c.segment) for c in b.contacts
     ]
     # the poses differ by rounding (quaternions), which can move a contact point to
-    # the neighbouring intersection-segment midpoint: points agree to a millimetre
+    # a neighbouring intersection-segment midpoint: points agree to the size of a
+    # hand triangle (about 3 mm)
     for ca, cb in zip(a.contacts, b.contacts, strict=True):
-        assert_allclose(ca.point, cb.point, atol=1e-3)
+        assert_allclose(ca.point, cb.point, atol=3e-3)
         assert ca.depth == pytest.approx(cb.depth, abs=1e-6)
 
 
