@@ -26,9 +26,12 @@ COPY service ./service
 COPY api ./api
 # The project's wheel, then it with its run-time dependencies (pinned by the ranges in
 # pyproject.toml) into the venv.
+# The engine's compiled kernels are cached in NUMBA_CACHE_DIR: compiled here once, so
+# that the container starts without compiling.
+ENV NUMBA_CACHE_DIR=/var/cache/cgahand/numba
 RUN pip wheel --no-deps --wheel-dir /wheels . \
  && pip install /wheels/cgahand-*.whl \
- && python -c "import api.main, service, cga"
+ && python -I -c "import api.main, cga; from service.jit import warm_up; warm_up()"
 
 FROM ${BASE_IMAGE} AS runtime
 LABEL org.opencontainers.image.title="cgahand" \
@@ -41,7 +44,9 @@ RUN groupadd --system --gid 10001 cgahand \
  && mkdir -p /data \
  && chown cgahand:cgahand /data
 COPY --from=build /opt/venv /opt/venv
+COPY --from=build --chown=10001:10001 /var/cache/cgahand /var/cache/cgahand
 ENV PATH=/opt/venv/bin:$PATH \
+    NUMBA_CACHE_DIR=/var/cache/cgahand/numba \
     PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     CGAHAND_HOST=0.0.0.0 \

@@ -40,6 +40,7 @@ from api.security import ApiKeyMiddleware, require_api_key
 from api.sessions import SessionStore
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog, SqliteStore
+from service.jit import warm_up
 
 __all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app"]
 
@@ -70,11 +71,13 @@ def _load(app: FastAPI) -> None:
     app.state.hands.load()
     app.state.objects.load()
     app.state.sessions = SessionStore(settings.session_ttl_s, settings.max_sessions)
+    compiled = warm_up()  # the engine's kernels, before the first client frame
     log.info(
-        "cgahand ready: %d objects, %d hands, store %s",
+        "cgahand ready: %d objects, %d hands, store %s, kernels ready in %.2f s",
         len(app.state.objects),
         len(app.state.hands),
         settings.database_path,
+        compiled,
     )
 
 

@@ -23,7 +23,32 @@ from __future__ import annotations
 
 import numba
 
-__all__ = ["kernel"]
+__all__ = ["kernel", "warm_up"]
 
 kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
 """Decorator: compile a function of scalars and arrays (see the module notes)."""
+
+
+def warm_up() -> float:
+    """Compile (or load from the cache) every per-frame kernel; returns the seconds taken.
+
+    Runs one frame of the built-in right hand grasping a sphere (contacts, depths,
+    near segments and both ID buffers), so that a server's first client frame does not
+    pay for compilation. Safe to call more than once.
+    """
+    import time
+
+    import numpy as np
+
+    from service.hand import default_hand
+    from service.hand.kinematics import load_preset
+    from service.objects import from_primitive
+    from service.pipeline import PlacedObject, validate_frame
+
+    t0 = time.perf_counter()
+    sphere = from_primitive({"type": "sphere", "radius": 0.03}, object_id="warm-up")
+    pose = np.eye(4)
+    pose[:3, 3] = (-0.04, -0.08, -0.08)  # where the grasp preset closes around it
+    hand = {"handedness": "right", "angles": load_preset("grasp")["angles"]}
+    validate_frame(default_hand("right"), hand, [PlacedObject(sphere, pose)])
+    return time.perf_counter() - t0

@@ -48,6 +48,11 @@ def test_dockerfile_promises():
     assert re.search(r"^EXPOSE 8000$", text, flags=re.M)
     assert re.search(r'^CMD \["cgahand", "serve"\]$', text, flags=re.M)
     assert "curl" not in text
+    # the kernels are compiled in the build stage into a cache the runtime user owns
+    runtime = text.split("AS runtime", 1)[1]
+    assert "NUMBA_CACHE_DIR=/var/cache/cgahand/numba" in runtime
+    assert "COPY --from=build --chown=10001:10001 /var/cache/cgahand" in runtime
+    assert "warm_up()" in text.split("AS runtime", 1)[0]
 
 
 def test_dockerignore_keeps_the_context_small():
