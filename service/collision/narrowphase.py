@@ -32,8 +32,17 @@ Closed forms (each derived from the algebra and tested against :func:`cga.meet` 
   overlap polygon along ``a1 − a0`` (two of its vertices).
 
 Touching counts as intersecting (all tests are inclusive), as in python-fcl's SAT.
-Everything is batched over pairs with no Python loop per pair; pairs are first
-rejected by the plane sides (most candidates), then the survivors are compacted.
+
+The test is one compiled loop over the candidate pairs (:data:`service.jit.kernel`).
+A pair stops at the first stage that decides it: A's vertices all on one side of B's
+plane (most candidates end here, after three dot products), then B's vertices on one
+side of A's plane, then a degenerate (zero-area) triangle; only the pairs left form
+the edge lines, ``W`` and the segment, or the coplanar test. Vectors are tuples of
+three floats; a dot product is summed ``(x0 y0 + x2 y2) + x1 y1``, the order of
+numpy's einsum over a contiguous axis of length 3, so the kernel and array code
+agree bit for bit on the same formula. Among
+equally extreme crossings the segment takes the first one in the order A's edges,
+B's edges (coplanar: A's vertices, B's vertices, then the edge pairs ``(i, k)``).
 """
 
 from __future__ import annotations
@@ -43,6 +52,7 @@ from typing import NamedTuple
 import numpy as np
 
 from service.errors import InvalidInput
+from service.jit import kernel
 
 __all__ = [
     "TrianglePairIntersections",
@@ -51,8 +61,6 @@ __all__ = [
     "intersect_triangle_pairs",
     "triangles_intersect",
 ]
-
-_NEXT = np.array([1, 2, 0])
 
 
 class TrianglePairIntersections(NamedTuple):
@@ -75,11 +83,329 @@ class TrianglePairIntersections(NamedTuple):
     coplanar: np.ndarray
 
 
+# -- vectors as (x, y, z) tuples, triangles as three of them -----------------------
+
+
+@kernel
+def _sub(u, v):
+    return (u[0] - v[0], u[1] - v[1], u[2] - v[2])
+
+
+@kernel
+def _cross(u, v):
+    return (u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0])
+
+
+@kernel
+def _dot(u, v):
+    """``u · v`` summed ``(u0 v0 + u2 v2) + u1 v1`` (einsum's order)."""
+    return (u[0] * v[0] + u[2] * v[2]) + u[1] * v[1]
+
+
+@kernel
+def _nonzero(u):
+    return (u[0] != 0) | (u[1] != 0) | (u[2] != 0)
+
+
+@kernel
+def _one_side(s):
+    """All three volumes strictly positive or all strictly negative."""
+    return (s[0] > 0 and s[1] > 0 and s[2] > 0) or (s[0] < 0 and s[1] < 0 and s[2] < 0)
+
+
+@kernel
+def _same_sign(w):
+    """All three ``>= 0`` or all ``<= 0``, and not all zero."""
+    agree = ((w[0] >= 0) & (w[1] >= 0) & (w[2] >= 0)) | ((w[0] <= 0) & (w[1] <= 0) & (w[2] <= 0))
+    return agree & _nonzero(w)
+
+
+@kernel
+def _corners(rows, j):
+    """Triangle ``j`` of coordinate rows ``(3 coordinates, 3 corners, n)``."""
+    return (
+        (rows[0, 0, j], rows[1, 0, j], rows[2, 0, j]),
+        (rows[0, 1, j], rows[1, 1, j], rows[2, 1, j]),
+        (rows[0, 2, j], rows[1, 2, j], rows[2, 2, j]),
+    )
+
+
+@kernel
+def _normal(t):
+    """``(t1 − t0) × (t2 − t0)``."""
+    return _cross(_sub(t[1], t[0]), _sub(t[2], t[0]))
+
+
+@kernel
+def _sides(t, n, offset):
+    """Volumes ``n · t_i − offset`` of the three vertices against a plane (eq. 43)."""
+    return (_dot(t[0], n) - offset, _dot(t[1], n) - offset, _dot(t[2], n) - offset)
+
+
+@kernel
+def _lines(t):
+    """Plücker coordinates of the edge lines ``t_k → t_{k+1}``: directions, moments."""
+    d = (_sub(t[1], t[0]), _sub(t[2], t[1]), _sub(t[0], t[2]))
+    return d, (_cross(t[0], d[0]), _cross(t[1], d[1]), _cross(t[2], d[2]))
+
+
+@kernel
+def _volume_row(d, m, db, mb):
+    """Reciprocal products of one line ``(d, m)`` with B's three edge lines."""
+    return (
+        _dot(d, mb[0]) + _dot(m, db[0]),
+        _dot(d, mb[1]) + _dot(m, db[1]),
+        _dot(d, mb[2]) + _dot(m, db[2]),
+    )
+
+
+@kernel
+def _straddles(s0, s1):
+    """The edge with end volumes ``s0, s1`` reaches the plane (an end on it counts)."""
+    return (((s0 <= 0) & (s1 >= 0)) | ((s0 >= 0) & (s1 <= 0))) & (s0 != s1)
+
+
+@kernel
+def _parameter(s0, s1):
+    """Parameter ``t`` of the edge's flat point (``s0`` where it does not cross)."""
+    return s0 / (s0 - s1 if _straddles(s0, s1) else 1.0)
+
+
+@kernel
+def _store(points, j, x):
+    points[j, 0] = x[0]
+    points[j, 1] = x[1]
+    points[j, 2] = x[2]
+
+
+@kernel
+def _along(p, d, t):
+    """``p + t d``."""
+    return (t * d[0] + p[0], t * d[1] + p[1], t * d[2] + p[2])
+
+
+@kernel
+def _valid_crossings(ta, tb, sa, sb, crosses, valid):
+    """Which edges of both triangles cross the other's plane inside the other triangle.
+
+    ``ta``, ``tb`` the triangles, ``sa`` (``sb``) the volumes of A's (B's) vertices
+    against the other's plane. Fills ``crosses`` and ``valid`` (6,) (A's edges, then
+    B's); returns ``W`` as three rows (A's edges) and whether any crossing is valid.
+    """
+    da, ma = _lines(ta)
+    db, mb = _lines(tb)
+    # W[i][k] = d_a_i · m_b_k + m_a_i · d_b_k: eq. 43's volume for edge i of A against
+    # edge k of B, up to a common sign per row (row i) and per column (column k)
+    w = (
+        _volume_row(da[0], ma[0], db, mb),
+        _volume_row(da[1], ma[1], db, mb),
+        _volume_row(da[2], ma[2], db, mb),
+    )
+    found = False
+    for k in range(3):
+        j = (k + 1) % 3
+        cross = _straddles(sa[k], sa[j])
+        crosses[k] = cross
+        valid[k] = cross & _same_sign(w[k])
+        cross = _straddles(sb[k], sb[j])
+        crosses[3 + k] = cross
+        valid[3 + k] = cross & _same_sign((w[0][k], w[1][k], w[2][k]))
+        found = found | valid[k] | valid[3 + k]
+    return w, found
+
+
+@kernel
+def _crossing_points(ta, tb, sa, sb, points):
+    """Fill ``points`` (6, 3), A's edges then B's: each edge's flat point with the other
+    triangle's plane (the meet of eq. 40; meaningful where the edge crosses it)."""
+    for k in range(3):
+        j = (k + 1) % 3
+        _store(points, k, _along(ta[k], _sub(ta[j], ta[k]), _parameter(sa[k], sa[j])))
+        _store(points, 3 + k, _along(tb[k], _sub(tb[j], tb[k]), _parameter(sb[k], sb[j])))
+
+
+@kernel
+def _orient(p, q, x, n):
+    """``((q − p) × (x − p)) · n``."""
+    return _dot(_cross(_sub(q, p), _sub(x, p)), n)
+
+
+@kernel
+def _inside(x, t, n, area):
+    """``x`` lies in the coplanar triangle ``t`` (inclusive); ``area`` its orientation."""
+    return (
+        _orient(t[0], t[1], x, n) * area >= 0
+        and _orient(t[1], t[2], x, n) * area >= 0
+        and _orient(t[2], t[0], x, n) * area >= 0
+    )
+
+
+@kernel
+def _coplanar_points(ta, tb, na, points, valid):
+    """Coplanar pair (normal ``na``): the candidate vertices of the overlap polygon.
+
+    Fills ``points`` and ``valid`` (15,): rows 0–2 A's vertices (valid inside B), 3–5
+    B's vertices (inside A), ``6 + 3 i + k`` where A's edge ``i`` crosses B's edge ``k``
+    (a proper or touching crossing; collinear edges are left to the vertex tests).
+    """
+    area_a = _orient(ta[0], ta[1], ta[2], na)
+    area_b = _orient(tb[0], tb[1], tb[2], na)
+    for i in range(3):
+        _store(points, i, ta[i])
+        valid[i] = _inside(ta[i], tb, na, area_b)
+        _store(points, 3 + i, tb[i])
+        valid[3 + i] = _inside(tb[i], ta, na, area_a)
+    for i in range(3):
+        p, q = ta[i], ta[(i + 1) % 3]
+        for k in range(3):
+            r, s = tb[k], tb[(k + 1) % 3]
+            o_pq_r, o_pq_s = _orient(p, q, r, na), _orient(p, q, s, na)
+            o_rs_p, o_rs_q = _orient(r, s, p, na), _orient(r, s, q, na)
+            cross = o_pq_r * o_pq_s <= 0 and o_rs_p * o_rs_q <= 0
+            cross = cross and o_rs_p != o_rs_q and o_pq_r != o_pq_s
+            t = o_rs_p / (o_rs_p - o_rs_q if cross else 1.0)
+            _store(points, 6 + 3 * i + k, _along(p, _sub(q, p), t))
+            valid[6 + 3 * i + k] = cross
+
+
+@kernel
+def _extremes(points, valid, n, direction, segment, row):
+    """Write the valid points with the smallest and largest ``points · direction`` to
+    ``segment[row]``; False (nothing written) when none of the ``n`` is valid.
+
+    As ``argmin`` / ``argmax`` over the values with invalid points at ``±inf``: the
+    first extreme wins, a NaN value beats every number.
+    """
+    found = False
+    lo = hi = 0
+    lo_value, hi_value = np.inf, -np.inf
+    for j in range(n):
+        found = found | valid[j]
+        value = _dot((points[j, 0], points[j, 1], points[j, 2]), direction)
+        low = value if valid[j] else np.inf
+        high = value if valid[j] else -np.inf
+        if j == 0 or (lo_value == lo_value and (low < lo_value or low != low)):
+            lo, lo_value = j, low
+        if j == 0 or (hi_value == hi_value and (high > hi_value or high != high)):
+            hi, hi_value = j, high
+    if not found:
+        return False
+    for c in range(3):
+        segment[row, 0, c] = points[lo, c]
+        segment[row, 1, c] = points[hi, c]
+    return True
+
+
+@kernel
+def _decide_pairs(a, rows_b, faces, normals_b, offsets_b):
+    """The staged test (see the module notes) of pair ``p``: ``a[:, :, p]`` against B's
+    triangle ``faces[p]``. Shapes as :func:`_intersect_rows`; returns hit, segment,
+    coplanar."""
+    n_pairs = faces.shape[0]
+    hit = np.zeros(n_pairs, dtype=np.bool_)
+    coplanar = np.zeros(n_pairs, dtype=np.bool_)
+    segment = np.full((n_pairs, 2, 3), np.nan)
+    points = np.empty((15, 3))
+    crosses = np.empty(6, dtype=np.bool_)
+    valid = np.empty(15, dtype=np.bool_)
+    for p in range(n_pairs):
+        f = faces[p]
+        nb = (normals_b[0, f], normals_b[1, f], normals_b[2, f])
+        ta = _corners(a, p)
+        sa = _sides(ta, nb, offsets_b[f])
+        if _one_side(sa):  # stage 1: A on one side of B's plane
+            continue
+        tb = _corners(rows_b, f)
+        na = _normal(ta)
+        sb = _sides(tb, na, _dot(ta[0], na))
+        if _one_side(sb) or not (_nonzero(na) and _nonzero(nb)):  # stage 2, degenerate
+            continue
+        if _nonzero(sa) and _nonzero(sb):
+            if _valid_crossings(ta, tb, sa, sb, crosses, valid)[1]:
+                _crossing_points(ta, tb, sa, sb, points)
+                hit[p] = _extremes(points, valid, 6, _cross(na, nb), segment, p)
+        else:
+            coplanar[p] = True
+            _coplanar_points(ta, tb, na, points, valid)
+            hit[p] = _extremes(points, valid, 15, _sub(ta[1], ta[0]), segment, p)
+    return hit, segment, coplanar
+
+
+@kernel
+def _face_planes(rows):
+    """Normals ``(t1 − t0) × (t2 − t0)`` (3, n) and offsets ``n · t0`` (n,) of triangles
+    on coordinate rows (3, 3, n)."""
+    n = rows.shape[2]
+    normals = np.empty((3, n))
+    offsets = np.empty(n)
+    for j in range(n):
+        t = _corners(rows, j)
+        normal = _normal(t)
+        normals[0, j], normals[1, j], normals[2, j] = normal
+        offsets[j] = _dot(t[0], normal)
+    return normals, offsets
+
+
+@kernel
+def _edge_lines_of(rows):
+    """:func:`edge_lines` of triangles on coordinate rows (3, 3, n): (n, 3, 6)."""
+    n = rows.shape[2]
+    out = np.empty((n, 3, 6))
+    for j in range(n):
+        d, m = _lines(_corners(rows, j))
+        for k in range(3):
+            for c in range(3):
+                out[j, k, c] = d[k][c]
+                out[j, k, 3 + c] = m[k][c]
+    return out
+
+
+@kernel
+def _edge_crossings_of(a, b):
+    """:func:`edge_crossings` of pairs on coordinate rows (3, 3, n), every pair: points
+    (n, 6, 3), crosses and valid (n, 6) (A's edges, then B's), volumes (n, 3, 3)."""
+    n = a.shape[2]
+    points = np.empty((n, 6, 3))
+    crosses = np.empty((n, 6), dtype=np.bool_)
+    valid = np.empty((n, 6), dtype=np.bool_)
+    volumes = np.empty((n, 3, 3))
+    for p in range(n):
+        ta, tb = _corners(a, p), _corners(b, p)
+        na, nb = _normal(ta), _normal(tb)
+        sa = _sides(ta, nb, _dot(tb[0], nb))
+        sb = _sides(tb, na, _dot(ta[0], na))
+        w = _valid_crossings(ta, tb, sa, sb, crosses[p], valid[p])[0]
+        _crossing_points(ta, tb, sa, sb, points[p])
+        for i in range(3):
+            for k in range(3):
+                volumes[p, i, k] = w[i][k]
+    return points, crosses, valid, volumes
+
+
+# -- Python entry points: validate, convert to contiguous rows, run a kernel -------
+
+
 def _as_triangles(name: str, value) -> np.ndarray:
     array = np.asarray(value, dtype=np.float64)
     if array.ndim != 3 or array.shape[1:] != (3, 3):
         raise InvalidInput(f"expected `{name}` to have shape (P, 3, 3), got {array.shape}")
     return array
+
+
+def _as_rows(tri):
+    """(P, 3, 3) corners to (3 coordinates, 3 corners, P)."""
+    return np.ascontiguousarray(tri.transpose(2, 1, 0))
+
+
+def _pair_arrays(tri_a, tri_b):
+    tri_a = _as_triangles("tri_a", tri_a)
+    tri_b = _as_triangles("tri_b", tri_b)
+    if tri_a.shape != tri_b.shape:
+        raise InvalidInput(
+            f"expected `tri_a` and `tri_b` to have the same shape, got {tri_a.shape} "
+            f"and {tri_b.shape}"
+        )
+    return _as_rows(tri_a), _as_rows(tri_b)
 
 
 def edge_lines(triangles) -> np.ndarray:
@@ -97,77 +423,7 @@ def edge_lines(triangles) -> np.ndarray:
         ``d = v_{k+1} − v_k`` and moment ``m = v_k × d``. Up to scale these are the
         e∞-free and e∞ parts of the line ``V_k ∧ V_{k+1} ∧ e∞``.
     """
-    tri = _as_triangles("triangles", triangles)
-    d = tri[:, _NEXT] - tri
-    return np.concatenate([d, _cross(tri, d)], axis=2)
-
-
-def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Cross product over the last axis (cheaper than ``np.cross`` for small batches)."""
-    out = np.empty(np.broadcast_shapes(u.shape, v.shape))
-    u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
-    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
-    np.subtract(u1 * v2, u2 * v1, out=out[..., 0])
-    np.subtract(u2 * v0, u0 * v2, out=out[..., 1])
-    np.subtract(u0 * v1, u1 * v0, out=out[..., 2])
-    return out
-
-
-def _normals(tri: np.ndarray) -> np.ndarray:
-    return _cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-
-
-def _sides(tri: np.ndarray, origin: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """(P, 3) volumes ``det[e1, e2, v_i − origin]`` = ``n · (v_i − origin)`` (eq. 43)."""
-    return np.einsum("pij,pj->pi", tri, normal) - np.einsum("pj,pj->p", origin, normal)[:, None]
-
-
-def _min3(x: np.ndarray) -> np.ndarray:
-    """Minimum over a last axis of length 3 (explicit: numpy's small-axis reduce is slow)."""
-    return np.minimum(np.minimum(x[..., 0], x[..., 1]), x[..., 2])
-
-
-def _max3(x: np.ndarray) -> np.ndarray:
-    return np.maximum(np.maximum(x[..., 0], x[..., 1]), x[..., 2])
-
-
-def _nonzero3(x: np.ndarray) -> np.ndarray:
-    """Any of the three components non-zero, over the last axis."""
-    return (x[..., 0] != 0) | (x[..., 1] != 0) | (x[..., 2] != 0)
-
-
-def _one_side(s: np.ndarray) -> np.ndarray:
-    return (_min3(s) > 0) | (_max3(s) < 0)
-
-
-def _straddle(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per edge ``k → k+1``: crosses the plane (a zero end counts), and the parameter."""
-    s0, s1 = s, s[:, _NEXT]
-    cross = (((s0 <= 0) & (s1 >= 0)) | ((s0 >= 0) & (s1 <= 0))) & (s0 != s1)
-    t = s0 / np.where(cross, s0 - s1, 1.0)
-    return cross, t
-
-
-def _same_sign(w: np.ndarray) -> np.ndarray:
-    """Over the last axis (length 3): all >= 0 or all <= 0, and not all zero."""
-    return ((_min3(w) >= 0) | (_max3(w) <= 0)) & _nonzero3(w)
-
-
-def _crossings(tri_a, tri_b, sa, sb):
-    """Edge crossings of both triangles with the other's plane, and their validity."""
-    la = edge_lines(tri_a)
-    lb = edge_lines(tri_b)
-    # W[p, i, k] = d_a_i · m_b_k + m_a_i · d_b_k: eq. 43's volume for edge i of A against
-    # edge k of B, up to a common sign per row (row i) and per column (column k)
-    w = np.einsum("pic,pkc->pik", la[:, :, :3], lb[:, :, 3:])
-    w += np.einsum("pic,pkc->pik", la[:, :, 3:], lb[:, :, :3])
-    cross_a, ta = _straddle(sa)
-    cross_b, tb = _straddle(sb)
-    valid_a = cross_a & _same_sign(w)
-    valid_b = cross_b & _same_sign(w.transpose(0, 2, 1))
-    pa = tri_a + ta[:, :, None] * (tri_a[:, _NEXT] - tri_a)
-    pb = tri_b + tb[:, :, None] * (tri_b[:, _NEXT] - tri_b)
-    return pa, valid_a, pb, valid_b, cross_a, cross_b, w
+    return _edge_lines_of(_as_rows(_as_triangles("triangles", triangles)))
 
 
 def edge_crossings(tri_a, tri_b):
@@ -195,68 +451,55 @@ def edge_crossings(tri_a, tri_b):
         ``W[i, k]``: the reciprocal product of A's edge line ``i`` and B's edge line
         ``k`` (eq. 43's volume ``(b_k − a_i) ∧ (b_{k+1} − a_i) ∧ (a_{i+1} − a_i)``).
     """
-    tri_a = _as_triangles("tri_a", tri_a)
-    tri_b = _as_triangles("tri_b", tri_b)
-    na, nb = _normals(tri_a), _normals(tri_b)
-    sa = _sides(tri_a, tri_b[:, 0], nb)
-    sb = _sides(tri_b, tri_a[:, 0], na)
-    pa, valid_a, pb, valid_b, cross_a, cross_b, w = _crossings(tri_a, tri_b, sa, sb)
-    return pa, cross_a, valid_a, pb, cross_b, valid_b, w
+    a, b = _pair_arrays(tri_a, tri_b)
+    points, crosses, valid, volumes = _edge_crossings_of(a, b)
+    return (
+        points[:, :3], crosses[:, :3], valid[:, :3],
+        points[:, 3:], crosses[:, 3:], valid[:, 3:],
+        volumes,
+    )  # fmt: skip
 
 
-def _general(tri_a, tri_b, na, nb, sa, sb):
-    """Non-coplanar pairs: valid crossings from the reciprocal-product matrix ``W``."""
-    pa, valid_a, pb, valid_b, _, _, _ = _crossings(tri_a, tri_b, sa, sb)
-    points = np.concatenate([pa, pb], axis=1)  # (P, 6, 3)
-    valid = np.concatenate([valid_a, valid_b], axis=1)
-    direction = _cross(na, nb)
-    along = np.einsum("pkj,pj->pk", points, direction)
-    return _extremes(points, valid, along)
+def _intersect_rows(a, rows_b, faces, normals_b, offsets_b) -> TrianglePairIntersections:
+    """The staged test of each pair, with B's triangles, normals and offsets given per
+    triangle of B on coordinate rows.
 
+    Parameters
+    ----------
+    a : (3, 3, P) float64
+        A's corners per pair (coordinate, corner, pair).
+    rows_b : (3, 3, Fb) float64
+        All of B's corners.
+    faces : (P,) int64
+        B's triangle of each pair.
+    normals_b : (3, Fb) float64
+        B's normals along ``(b1 − b0) × (b2 − b0)``, any positive scale (unit, say).
+    offsets_b : (Fb,) float64
+        ``n · b0`` with those normals.
 
-def _extremes(points, valid, along):
-    """Per row, the valid points with the smallest and largest ``along``."""
-    hit = valid.any(axis=1)
-    lo = np.argmin(np.where(valid, along, np.inf), axis=1)
-    hi = np.argmax(np.where(valid, along, -np.inf), axis=1)
-    rows = np.arange(points.shape[0])
-    segment = np.stack([points[rows, lo], points[rows, hi]], axis=1)
-    return hit, segment
-
-
-def _orient(p, q, x, n):
-    """``((q − p) × (x − p)) · n``, broadcast over leading axes."""
-    return np.einsum("...j,...j->...", _cross(q - p, x - p), n)
-
-
-def _inside_coplanar(points, tri, normal):
-    """(C, 3) whether each of ``points`` (C, 3, 3) lies in the coplanar ``tri`` (inclusive)."""
-    o = _orient(
-        tri[:, None, :, :], tri[:, None, _NEXT, :], points[:, :, None, :], normal[:, None, None, :]
-    )  # (C, 3 points, 3 edges)
-    area = _orient(tri[:, 0], tri[:, 1], tri[:, 2], normal)[:, None, None]
-    return _min3(o * area) >= 0
-
-
-def _coplanar(tri_a, tri_b, na):
-    """Coplanar pairs: overlap in the common plane (normal ``na``)."""
-    in_b = _inside_coplanar(tri_a, tri_b, na)  # a_i inside B
-    in_a = _inside_coplanar(tri_b, tri_a, na)  # b_k inside A
-    # edge i of A against edge k of B: proper or touching crossings
-    p, q = tri_a[:, :, None, :], tri_a[:, _NEXT][:, :, None, :]
-    r, s = tri_b[:, None, :, :], tri_b[:, None, _NEXT, :]
-    n4 = na[:, None, None, :]
-    o_pq_r, o_pq_s = _orient(p, q, r, n4), _orient(p, q, s, n4)
-    o_rs_p, o_rs_q = _orient(r, s, p, n4), _orient(r, s, q, n4)
-    crosses = ((o_pq_r * o_pq_s) <= 0) & ((o_rs_p * o_rs_q) <= 0)
-    crosses &= (o_rs_p != o_rs_q) & (o_pq_r != o_pq_s)  # collinear: left to the vertex tests
-    t = o_rs_p / np.where(crosses, o_rs_p - o_rs_q, 1.0)
-    x = p + t[..., None] * (q - p)  # (C, 3, 3, 3)
-    c = tri_a.shape[0]
-    points = np.concatenate([tri_a, tri_b, x.reshape(c, 9, 3)], axis=1)
-    valid = np.concatenate([in_b, in_a, crosses.reshape(c, 9)], axis=1)
-    along = np.einsum("pkj,pj->pk", points, tri_a[:, 1] - tri_a[:, 0])
-    return _extremes(points, valid, along)
+    Returns
+    -------
+    TrianglePairIntersections
+    """
+    a, rows_b, normals_b, offsets_b = (
+        np.ascontiguousarray(x, dtype=np.float64) for x in (a, rows_b, normals_b, offsets_b)
+    )
+    faces = np.ascontiguousarray(faces, dtype=np.int64)
+    n_faces = offsets_b.shape[0] if offsets_b.ndim == 1 else -1
+    if (
+        faces.ndim != 1
+        or a.shape != (3, 3, faces.shape[0])
+        or rows_b.shape != (3, 3, n_faces)
+        or normals_b.shape != (3, n_faces)
+    ):
+        raise InvalidInput(
+            "expected corners (3, 3, P), faces (P,), B's corners (3, 3, Fb), normals "
+            f"(3, Fb) and offsets (Fb,), got {a.shape}, {faces.shape}, {rows_b.shape}, "
+            f"{normals_b.shape} and {offsets_b.shape}"
+        )
+    if faces.shape[0] and (faces.min() < 0 or faces.max() >= n_faces):
+        raise InvalidInput(f"expected `faces` in [0, {n_faces}), got {faces.min()}..{faces.max()}")
+    return TrianglePairIntersections(*_decide_pairs(a, rows_b, faces, normals_b, offsets_b))
 
 
 def intersect_triangle_pairs(tri_a, tri_b) -> TrianglePairIntersections:
@@ -272,201 +515,9 @@ def intersect_triangle_pairs(tri_a, tri_b) -> TrianglePairIntersections:
     -------
     TrianglePairIntersections
     """
-    tri_a = _as_triangles("tri_a", tri_a)
-    tri_b = _as_triangles("tri_b", tri_b)
-    if tri_a.shape != tri_b.shape:
-        raise InvalidInput(
-            f"expected `tri_a` and `tri_b` to have the same shape, got {tri_a.shape} "
-            f"and {tri_b.shape}"
-        )
-    nb = _normals(tri_b)
-    sa = _sides(tri_a, tri_b[:, 0], nb)
-    return _decide(tri_a, sa, nb, lambda rows: tri_b[rows])
-
-
-def _decide(tri_a, sa, nb, tri_b_of) -> TrianglePairIntersections:
-    """Staged test: A's vertices against B's plane, then B's against A's, then edges.
-
-    ``tri_a`` (P, 3, 3), ``sa`` (P, 3) the volumes of A's vertices against B's plane,
-    ``nb`` (P, 3) B's normals (any positive scale); ``tri_b_of(rows)`` gathers B's
-    corners for a subset of the rows (only the pairs that survive stage 1 need them).
-    """
-    n_pairs = tri_a.shape[0]
-    hit = np.zeros(n_pairs, dtype=bool)
-    coplanar = np.zeros(n_pairs, dtype=bool)
-    segment = np.full((n_pairs, 2, 3), np.nan)
-    # stage 1: a_i against plane B (most candidates end here)
-    rows = (~_one_side(sa)).nonzero()[0]
-    tri_a, tri_b = tri_a.take(rows, axis=0), tri_b_of(rows)
-    nb, sa = nb.take(rows, axis=0), sa.take(rows, axis=0)
-    # stage 2: b_k against plane A
-    na = _normals(tri_a)
-    sb = _sides(tri_b, tri_a[:, 0], na)
-    live = (~_one_side(sb)).nonzero()[0]
-    rows = rows[live]
-    tri_a, tri_b, na, nb, sa, sb = (x.take(live, axis=0) for x in (tri_a, tri_b, na, nb, sa, sb))
-    if not rows.shape[0]:
-        return TrianglePairIntersections(hit, segment, coplanar)
-    flat = ~_nonzero3(sa) | ~_nonzero3(sb)
-    degenerate = ~_nonzero3(na) | ~_nonzero3(nb)
-    general = ~flat & ~degenerate
-    if general.any():
-        h, seg = _general(
-            tri_a[general], tri_b[general], na[general], nb[general], sa[general], sb[general]
-        )
-        hit[rows[general]], segment[rows[general]] = h, seg
-    planar = flat & ~degenerate
-    if planar.any():
-        h, seg = _coplanar(tri_a[planar], tri_b[planar], na[planar])
-        hit[rows[planar]], segment[rows[planar]] = h, seg
-        coplanar[rows[planar]] = True
-    segment[~hit] = np.nan
-    return TrianglePairIntersections(hit, segment, coplanar)
-
-
-# -- the same staged test on coordinate rows --------------------------------------
-#
-# The arrays below hold a batch of P triangles as (3 coordinates, 3 corners, P): every
-# step is a few whole-row ufunc calls instead of einsum over short axes (5-10x faster
-# at a few thousand pairs). The results are bit for bit those of the (P, 3, 3) code
-# above: a dot product is summed as einsum sums a contiguous axis of length 3,
-# ``(x0 y0 + x2 y2) + x1 y1``, and every other operation is the same.
-
-
-def _dot_rows(x, y):
-    """``x · y`` over the leading (coordinate) axis, in einsum's order of additions."""
-    out = x[0] * y[0]
-    out += x[2] * y[2]
-    out += x[1] * y[1]
-    return out
-
-
-def _cross_rows(u, v):
-    """Cross product over the leading (coordinate) axis."""
-    return np.stack(
-        [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
-    )
-
-
-def _min_rows(x):
-    return np.minimum(np.minimum(x[0], x[1]), x[2])
-
-
-def _max_rows(x):
-    return np.maximum(np.maximum(x[0], x[1]), x[2])
-
-
-def _one_side_rows(s):
-    return (_min_rows(s) > 0) | (_max_rows(s) < 0)
-
-
-def _nonzero_rows(x):
-    return (x[0] != 0) | (x[1] != 0) | (x[2] != 0)
-
-
-def _same_sign_rows(w):
-    return ((_min_rows(w) >= 0) | (_max_rows(w) <= 0)) & _nonzero_rows(w)
-
-
-def _straddle_rows(s):
-    s1 = s[_NEXT]
-    cross = (((s <= 0) & (s1 >= 0)) | ((s >= 0) & (s1 <= 0))) & (s != s1)
-    return cross, s / np.where(cross, s - s1, 1.0)
-
-
-def _general_rows(a, b, na, nb, sa, sb):
-    """:func:`_general` on coordinate rows: ``hit`` (g,), ``segment`` (g, 2, 3) (NaN
-    where not ``hit``: the crossings are only formed for the pairs that hit)."""
-    da, db = a[:, _NEXT] - a, b[:, _NEXT] - b  # edge directions (3, 3 edges, g)
-    ma, mb = _cross_rows(a, da), _cross_rows(b, db)  # edge moments
-    w = _dot_rows(da[:, :, None], mb[:, None, :])  # w[i, k]: A's edge i, B's edge k
-    w += _dot_rows(ma[:, :, None], db[:, None, :])
-    cross_a, ta = _straddle_rows(sa)
-    cross_b, tb = _straddle_rows(sb)
-    valid = np.concatenate(
-        [cross_a & _same_sign_rows(w.transpose(1, 0, 2)), cross_b & _same_sign_rows(w)]
-    )
-    hit = valid.any(axis=0)
-    segment = np.full((a.shape[2], 2, 3), np.nan)
-    rows = hit.nonzero()[0]
-    if not rows.shape[0]:
-        return hit, segment
-    valid = valid.take(rows, axis=1)
-    pa = ta.take(rows, axis=1) * da.take(rows, axis=2)
-    pa += a.take(rows, axis=2)
-    pb = tb.take(rows, axis=1) * db.take(rows, axis=2)
-    pb += b.take(rows, axis=2)
-    points = np.concatenate([pa, pb], axis=1)  # (3, 6 crossings, h)
-    direction = _cross_rows(na.take(rows, axis=1), nb.take(rows, axis=1))
-    along = _dot_rows(points, direction[:, None, :])
-    lo = np.where(valid, along, np.inf).argmin(axis=0)
-    hi = np.where(valid, along, -np.inf).argmax(axis=0)
-    h = rows.shape[0]
-    flat = points.reshape(3, 6 * h)
-    cols = np.arange(h)
-    found = np.empty((h, 2, 3))
-    found[:, 0] = flat.take(lo * h + cols, axis=1).T
-    found[:, 1] = flat.take(hi * h + cols, axis=1).T
-    segment[rows] = found
-    return hit, segment
-
-
-def _as_rows(tri):
-    """(P, 3, 3) corners to (3 coordinates, 3 corners, P)."""
-    return np.ascontiguousarray(tri.transpose(2, 1, 0))
-
-
-def _as_pairs(rows):
-    """(3 coordinates, 3 corners, P) to (P, 3, 3)."""
-    return np.ascontiguousarray(rows.transpose(2, 1, 0))
-
-
-def _decide_rows(a, sa, nb, b_of) -> TrianglePairIntersections:
-    """:func:`_decide` on coordinate rows: ``a`` (3, 3, P), ``sa`` (3, P), ``nb`` (3, P),
-    ``b_of(rows)`` B's corners (3, 3, m) of a subset of the pairs."""
-    n_pairs = a.shape[2]
-    hit = np.zeros(n_pairs, dtype=bool)
-    coplanar = np.zeros(n_pairs, dtype=bool)
-    segment = np.full((n_pairs, 2, 3), np.nan)
-    rows = (~_one_side_rows(sa)).nonzero()[0]
-    a, b = a.take(rows, axis=2), b_of(rows)
-    nb, sa = nb.take(rows, axis=1), sa.take(rows, axis=1)
-    na = _cross_rows(a[:, 1] - a[:, 0], a[:, 2] - a[:, 0])
-    sb = _dot_rows(b, na[:, None, :])
-    sb -= _dot_rows(a[:, 0], na)
-    live = ~_one_side_rows(sb)
-    flat = ~_nonzero_rows(sa) | ~_nonzero_rows(sb)
-    live &= _nonzero_rows(na) & _nonzero_rows(nb)  # not degenerate
-    general = (live & ~flat).nonzero()[0]
-    if general.shape[0]:
-        h, seg = _general_rows(
-            a.take(general, axis=2),
-            b.take(general, axis=2),
-            *(x.take(general, axis=1) for x in (na, nb, sa, sb)),
-        )
-        hit[rows[general]], segment[rows[general]] = h, seg
-    planar = (live & flat).nonzero()[0]
-    if planar.shape[0]:
-        h, seg = _coplanar(
-            _as_pairs(a.take(planar, axis=2)),
-            _as_pairs(b.take(planar, axis=2)),
-            np.ascontiguousarray(na.take(planar, axis=1).T),
-        )
-        hit[rows[planar]], segment[rows[planar]] = h, seg
-        coplanar[rows[planar]] = True
-    segment[~hit] = np.nan
-    return TrianglePairIntersections(hit, segment, coplanar)
-
-
-def _intersect_rows(a, rows_b, faces, normals_b, offsets_b) -> TrianglePairIntersections:
-    """:func:`triangles_intersect` with B's triangles, normals and offsets already on
-    coordinate rows: ``a`` (3, 3, P) A's corners per pair, ``rows_b`` (3, 3, Fb) all of
-    B's corners, ``faces`` (P,) B's triangle per pair, ``normals_b`` (3, Fb) unit,
-    ``offsets_b`` (Fb,)."""
-    nb = normals_b.take(faces, axis=1)
-    sa = _dot_rows(a, nb[:, None, :])
-    sa -= offsets_b.take(faces)
-    return _decide_rows(a, sa, nb, lambda rows: rows_b.take(faces.take(rows), axis=2))
+    a, b = _pair_arrays(tri_a, tri_b)
+    normals, offsets = _face_planes(b)
+    return _intersect_rows(a, b, np.arange(b.shape[2]), normals, offsets)
 
 
 def triangles_intersect(
@@ -496,18 +547,14 @@ def triangles_intersect(
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     va = np.asarray(vertices_a, dtype=np.float64)
     vb = np.asarray(vertices_b, dtype=np.float64)
-    faces_b = np.asarray(faces_b)
     fb = pairs[:, 1]
+    tri_a = va.take(np.asarray(faces_a).take(pairs[:, 0], axis=0), axis=0)
+    tri_b = vb.take(np.asarray(faces_b).take(fb, axis=0), axis=0)
     if normals_b is None:
-        tri_a = va.take(np.asarray(faces_a).take(pairs[:, 0], axis=0), axis=0)
-        tri_b = vb.take(faces_b.take(fb, axis=0), axis=0)
         return intersect_triangle_pairs(tri_a, tri_b)
-    a = _as_rows(va.take(np.asarray(faces_a).take(pairs[:, 0], axis=0), axis=0))
-
-    def b_of(rows):
-        return _as_rows(vb.take(faces_b.take(fb.take(rows), axis=0), axis=0))
-
-    nb = np.ascontiguousarray(np.asarray(normals_b, dtype=np.float64).take(fb, axis=0).T)
-    sa = _dot_rows(a, nb[:, None, :])
-    sa -= np.asarray(offsets_b, dtype=np.float64).take(fb)
-    return _decide_rows(a, sa, nb, b_of)
+    normals = np.asarray(normals_b, dtype=np.float64)
+    if normals.ndim != 2 or normals.shape[1] != 3:
+        raise InvalidInput(f"expected `normals_b` to have shape (Fb, 3), got {normals.shape}")
+    a, b = _pair_arrays(tri_a, tri_b)
+    offsets = np.asarray(offsets_b, dtype=np.float64).take(fb)
+    return _intersect_rows(a, b, np.arange(fb.shape[0]), normals.take(fb, axis=0).T, offsets)

@@ -8,7 +8,13 @@ from hypothesis import strategies as st
 from numpy.testing import assert_allclose, assert_array_equal
 
 import cga
-from service.collision import edge_crossings, intersect_triangle_pairs, triangles_intersect
+from service.collision import (
+    edge_crossings,
+    intersect_triangle_pairs,
+    narrowphase,
+    triangles_intersect,
+)
+from service.collision.narrowphase import edge_lines
 from service.errors import InvalidInput
 
 _NEXT = [1, 2, 0]
@@ -228,3 +234,110 @@ def test_symmetric_and_on_both_planes(a, b):
             if size > 1e-6:
                 dist = np.abs((ab.segment[0] - tri[0]) @ (n / size))
                 assert dist.max() <= 1e-9
+
+
+def test_edge_lines_are_directions_and_moments():
+    rng = np.random.default_rng(17)
+    tri = rng.normal(size=(20, 3, 3))
+    lines = edge_lines(tri)
+    d = tri[:, _NEXT] - tri
+    assert_array_equal(lines[:, :, :3], d)
+    assert_array_equal(lines[:, :, 3:], np.cross(tri, d))
+
+
+def test_degenerate_triangles_never_hit_in_any_position():
+    """Repeated corners, collinear corners and a single point, crossing a triangle or
+    lying in its plane: no hit, not coplanar, NaN segment."""
+    tri = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    degenerate = np.array(
+        [
+            [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0]],  # repeated corner
+            [[0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.5]],  # collinear
+            [[0.0, 0.0, 0.0]] * 3,  # a point on the triangle
+            [[-0.5, 0.0, 0.0], [0.5, 0.0, 0.0], [0.0, 0.0, 0.0]],  # a segment in its plane
+            [[-2.0, 0.0, 0.0], [2.0, 0.0, 0.0], [-2.0, 0.0, 0.0]],
+        ]
+    )
+    others = np.repeat(tri[None], len(degenerate), axis=0)
+    for ta, tb in ((degenerate, others), (others, degenerate)):
+        result = intersect_triangle_pairs(ta, tb)
+        assert not result.hit.any()
+        assert not result.coplanar.any()
+        assert np.isnan(result.segment).all()
+
+
+def test_row_entry_point_equals_the_pairwise_one():
+    """``triangles_intersect`` with B's raw normals ``(b1 − b0) × (b2 − b0)`` and offsets
+    ``n · b0`` decides exactly as :func:`intersect_triangle_pairs` (which forms the same
+    planes), touching and coplanar pairs included, bit for bit."""
+    rng = np.random.default_rng(18)
+    va = rng.integers(-2, 3, size=(200, 3)).astype(float)
+    vb = rng.integers(-2, 3, size=(200, 3)).astype(float)
+    vb[:60, 2] = 0.0  # coplanar pairs with the grid's z = 0 triangles of A
+    va[:60, 2] = 0.0
+    fa, fb = rng.integers(0, 200, size=(150, 3)), rng.integers(0, 200, size=(150, 3))
+    pairs = np.stack([rng.integers(0, 150, 4000), rng.integers(0, 150, 4000)], axis=1)
+    tri_b = vb[fb]
+    n = np.cross(tri_b[:, 1] - tri_b[:, 0], tri_b[:, 2] - tri_b[:, 0])
+    d = np.einsum("fj,fj->f", n, tri_b[:, 0])
+    fast = triangles_intersect(va, fa, vb, fb, pairs, normals_b=n, offsets_b=d)
+    plain = intersect_triangle_pairs(va[fa[pairs[:, 0]]], vb[fb[pairs[:, 1]]])
+    assert_array_equal(fast.hit, plain.hit)
+    assert_array_equal(fast.coplanar, plain.coplanar)
+    assert_array_equal(fast.segment, plain.segment)
+    assert fast.hit.any() and (fast.hit & fast.coplanar).any()
+    assert np.isfinite(fast.segment[fast.hit]).all()
+    assert np.isnan(fast.segment[~fast.hit]).all()
+
+
+def test_inputs_are_converted():
+    """Lists, integers and non-contiguous views give the float64 answer."""
+    rng = np.random.default_rng(19)
+    ta = rng.integers(-3, 4, size=(300, 3, 3))
+    tb = rng.integers(-3, 4, size=(300, 3, 3))
+    expected = intersect_triangle_pairs(ta.astype(np.float64), tb.astype(np.float64))
+    assert expected.hit.any()
+    for a, b in (
+        (ta, tb),
+        (ta.tolist(), tb.tolist()),
+        (np.asfortranarray(ta), tb.astype(np.float32)),
+        (np.stack([ta, ta], axis=1)[:, 0], np.stack([tb, tb], axis=-1)[..., 1]),
+    ):
+        result = intersect_triangle_pairs(a, b)
+        assert_array_equal(result.hit, expected.hit)
+        assert_array_equal(result.segment, expected.segment)
+
+
+def test_empty_pair_lists():
+    vertices = np.eye(3)
+    faces = np.array([[0, 1, 2]])
+    for kw in ({}, {"normals_b": np.ones((1, 3)), "offsets_b": np.ones(1)}):
+        result = triangles_intersect(vertices, faces, vertices, faces, np.zeros((0, 2)), **kw)
+        assert result.hit.shape == result.coplanar.shape == (0,)
+        assert result.segment.shape == (0, 2, 3)
+    empty = edge_crossings(np.zeros((0, 3, 3)), np.zeros((0, 3, 3)))
+    assert [x.shape for x in empty] == [(0, 3, 3), (0, 3), (0, 3)] * 2 + [(0, 3, 3)]
+    assert edge_lines(np.zeros((0, 3, 3))).shape == (0, 3, 6)
+
+
+def test_bad_tables_are_refused():
+    vertices = np.eye(3)
+    faces = np.array([[0, 1, 2]])
+    with pytest.raises(InvalidInput, match=r"`normals_b` to have shape \(Fb, 3\)"):
+        triangles_intersect(
+            vertices, faces, vertices, faces, [[0, 0]], normals_b=np.ones(3), offsets_b=[1.0]
+        )
+    with pytest.raises(InvalidInput, match="expected `triangles` to have shape"):
+        edge_lines(np.zeros((2, 3)))
+    with pytest.raises(InvalidInput, match="same shape"):
+        edge_crossings(np.zeros((2, 3, 3)), np.zeros((1, 3, 3)))
+    corners, rows = np.zeros((3, 3, 2)), np.zeros((3, 3, 4))
+    normals, offsets = np.zeros((3, 4)), np.zeros(4)
+    with pytest.raises(InvalidInput, match=r"`faces` in \[0, 4\)"):
+        narrowphase._intersect_rows(corners, rows, np.array([0, 4]), normals, offsets)
+    with pytest.raises(InvalidInput, match=r"`faces` in \[0, 4\)"):
+        narrowphase._intersect_rows(corners, rows, np.array([-1, 0]), normals, offsets)
+    with pytest.raises(InvalidInput, match=r"offsets \(Fb,\)"):
+        narrowphase._intersect_rows(corners, rows, np.array([0, 1]), normals, np.zeros(3))
+    with pytest.raises(InvalidInput, match=r"corners \(3, 3, P\)"):
+        narrowphase._intersect_rows(corners, rows, np.array([0]), normals, offsets)
