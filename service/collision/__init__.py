@@ -1,13 +1,15 @@
 """Collision detection between the hand and the objects.
 
 * Broad phase: layered bounding spheres (:mod:`service.collision.spheres`); the hand's
-  tree is refit every frame (:class:`HandCollider`).
+  tree is refit every frame (:class:`HandCollider`) and its triangles descend each
+  object's tree (:mod:`service.collision.broadphase`).
 * Narrow phase: triangle–triangle by CGA sign tests (:mod:`service.collision.narrowphase`).
 * Distances and inside tests: :mod:`service.collision.distance`.
 * Contacts per hand segment with point, object normal and depth:
   :func:`collide` (:mod:`service.collision.contacts`).
 """
 
+from service.collision.broadphase import ball_leaf_pairs
 from service.collision.contacts import (
     DEFAULT_MARGIN,
     CollisionResult,
@@ -34,7 +36,6 @@ from service.collision.spheres import (
     SphereLevel,
     SphereTree,
     SphereTreeRefitter,
-    ball_leaf_pairs,
     build_sphere_tree,
     candidate_triangle_pairs,
     overlapping_leaf_pairs,

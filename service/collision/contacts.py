@@ -1,7 +1,7 @@
 """Hand–object contacts: per hand segment, a point, the object's normal and a depth.
 
 :func:`collide` runs one frame: refit the hand's sphere tree, then per placed object
-the broad phase (sphere trees, :mod:`service.collision.spheres`), the CGA narrow phase
+the broad phase (sphere trees, :mod:`service.collision.broadphase`), the CGA narrow phase
 (:mod:`service.collision.narrowphase`), penetration depths (signed distances,
 :mod:`service.collision.distance`) and the "about to touch" distances.
 
@@ -32,26 +32,24 @@ Contact rules, per (hand segment label, object):
   get a :class:`NearSegment` with the smallest vertex–surface distance (an upper bound
   of the true mesh distance, equal to it where a hand vertex is the closest feature).
 
-Broad phase per object: the roots (with the margin) first; then the hand's leaves
-against the object's root sphere (these also bound the vertices that can come within
-the margin); then every hand triangle of the leaves that reach it descends the
-object's tree (:func:`~service.collision.spheres.ball_leaf_pairs`) as a ball with the
-slab of its plane, meeting each node's sphere and, near the leaves, the node's own slab
-(:class:`~service.collision.distance.SurfaceTables`); the object triangles of the
-leaves reached are kept when the triangle balls overlap, the hand ball reaches the
-object triangle's plane and the object ball the hand triangle's slab. Every test only
-drops pairs that cannot touch (a ball or a slab holds its triangle), so the narrow
+Broad phase per object (:mod:`service.collision.broadphase`): the roots (with the
+margin) first; then the hand's leaves against the object's root sphere (these also
+bound the vertices that can come within the margin); then every hand triangle of the
+leaves that reach it descends the object's tree as a ball with the slab of its plane,
+and the object triangles of the leaves reached that may touch it are kept. Every test
+only drops pairs that cannot touch (a ball or a slab holds its triangle), so the narrow
 phase decides exactly the pairs it would decide on all pairs: the results are those of
 an all-pairs test.
 
 Depths are found without a signed distance for every candidate vertex: an upper bound
-``u(v)`` of each vertex's distance comes first, then rounds of exact queries on each
-label's candidates with the largest ``u`` (4, then all whose ``u`` still reaches the
-label's verified depth); a candidate with ``u(v)`` below it cannot change the depth.
-``u(v)`` is the distance to the vertex's nearest object triangle of an earlier frame,
-which the collider remembers per object (while the vertex stays within 1 cm of where it
-was), else a greedy descent. Bounds only prune searches, so no result depends on the
-memory (ties are broken by vertex id, as in one exact pass over all candidates).
+``u(v)`` of each vertex's distance comes first, then each label takes its candidates by
+decreasing ``u`` and computes exact signed distances (a compiled tree descent, shared
+by the labels of a border vertex) until ``u(v)`` falls below the label's depth so far:
+such a candidate, and every later one, cannot change the depth. ``u(v)`` is the
+distance to the vertex's nearest object triangle of an earlier frame, which the
+collider remembers per object (while the vertex stays within 1 cm of where it was),
+else a greedy descent. Bounds only prune searches, so no result depends on the memory
+(ties are broken by vertex id, as in one exact pass over all candidates).
 """
 
 from __future__ import annotations
@@ -61,16 +59,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.collision.distance import (
-    _greedy,
-    nearest_surface_points,
-    signed_distances,
-    surface_tables,
-    triangle_upper_bounds,
-)
+from service.collision import _contact_kernels, _distance_kernels
+from service.collision.broadphase import candidate_pairs, near_leaves
+from service.collision.distance import mesh_arrays, surface_tables
 from service.collision.hand import HandCollider
-from service.collision.narrowphase import _cross_rows, _dot_rows, _intersect_rows
-from service.collision.spheres import ball_leaf_pairs, rigid_parts
+from service.collision.narrowphase import _intersect_rows
+from service.collision.spheres import rigid_parts
 from service.errors import InvalidInput
 
 __all__ = ["DEFAULT_MARGIN", "CollisionResult", "Contact", "NearSegment", "collide"]
@@ -170,7 +164,6 @@ def _group_starts(sorted_ids: np.ndarray) -> np.ndarray:
     return change.nonzero()[0]
 
 
-_ONE_PASS = 32  # up to this many candidate vertices, one exact pass beats the rounds
 #: A vertex's remembered nearest triangle bounds its distance while the vertex stays
 #: this close (object frame, metres) to where it was when that triangle was found.
 _MEMORY_REACH = 0.01
@@ -181,15 +174,29 @@ class _Depths:
 
     Upper bounds of the distances come from ``memory``, each vertex's nearest object
     triangle when it was last computed (the collider keeps it between frames), or a
-    greedy descent for vertices never computed. Bounds only prune the searches: the
-    depths, the deepest vertices (the lowest vertex id on ties) and the distances are
-    the same whatever the memory holds.
+    greedy descent for vertices never computed. Each label then takes its candidates
+    by decreasing bound and stops at the first whose bound is below its depth so far
+    (:func:`~service.collision._contact_kernels.label_depths`). Bounds only prune the
+    searches: the depths, the deepest vertices (the lowest vertex id on ties) and the
+    distances are the same whatever the memory holds.
+
+    Attributes
+    ----------
+    signed : (V,) float64
+        Signed distance of each vertex computed so far, NaN elsewhere.
+    closest, normal : (V, 3) float64
+        Its closest surface point and pseudo-normal (where computed).
+    depth : (L,) float64
+        Per label, the largest depth of its candidate vertices, 0 where none inside.
+    deepest : (L,) int64
+        The lowest vertex id at that depth, -1 where none inside.
     """
 
     def __init__(self, hand: HandCollider, obj, local, candidates, memory):
         self.obj = obj
         self.tables = surface_tables(obj)
-        self.local = local
+        self.mesh = mesh_arrays(obj.tree, self.tables)
+        self.local = local = np.ascontiguousarray(local, dtype=np.float64)
         self.memory = memory
         n_v = local.shape[0]
         self.signed = np.full(n_v, np.nan)
@@ -197,39 +204,25 @@ class _Depths:
         self.normal = np.zeros((n_v, 3))
         self.depth = np.zeros(hand.n_labels)
         self.deepest = np.full(hand.n_labels, -1, dtype=np.int64)
-        rows = hand.label_vertex[candidates[hand.label_vertex[:, 1]]]
-        if not rows.shape[0]:
-            return
         ids = candidates.nonzero()[0]
-        if ids.shape[0] <= _ONE_PASS:
-            self._exact(ids, self.bounds(ids))
-            self._update(rows)
+        if not ids.shape[0]:
             return
-        bound = np.zeros(n_v)
-        bound[ids] = self.bounds(ids)
-        self._rounds(rows, bound)
+        self.depth, self.deepest = _contact_kernels.label_depths(
+            *self.mesh, local, ids, hand.label_vertex, hand.label_start, *memory,
+            _MEMORY_REACH, self.signed, self.closest, self.normal,
+        )  # fmt: skip
 
     def bounds(self, ids: np.ndarray) -> np.ndarray:
         """(n,) upper bounds of the distances of vertices ``ids``.
 
         The distance to the remembered triangle where the vertex moved less than
         :data:`_MEMORY_REACH` since (so the bound is off by at most twice that), a
-        greedy descent elsewhere.
+        greedy descent elsewhere (remembered in turn).
         """
         triangles, where = self.memory
-        last = triangles.take(ids)
-        points = self.local.take(ids, axis=0)
-        moved = points - where.take(ids, axis=0)
-        known = (last >= 0) & (_sq(moved) <= _MEMORY_REACH * _MEMORY_REACH)
-        if known.all():
-            return triangle_upper_bounds(self.tables, points, last)
-        bound = np.empty(ids.shape[0])
-        if known.any():
-            bound[known] = triangle_upper_bounds(self.tables, points[known], last[known])
-        fresh = ~known
-        bound[fresh], triangles[ids[fresh]] = _greedy(self.obj.tree, self.tables, points[fresh])
-        where[ids[fresh]] = points[fresh]
-        return bound
+        return _distance_kernels.memory_bounds(
+            *self.mesh, self.local, ids, triangles, where, _MEMORY_REACH
+        )
 
     def remember(self, ids: np.ndarray, triangles: np.ndarray) -> None:
         """Vertices ``ids`` are nearest to ``triangles`` (-1: keep what is known)."""
@@ -238,60 +231,20 @@ class _Depths:
         self.memory[0][ids] = triangles[found]
         self.memory[1][ids] = self.local[ids]
 
-    def _exact(self, query: np.ndarray, upper) -> None:
-        sd = signed_distances(self.obj, self.local[query], upper=upper)
-        self.signed[query] = sd.distance
-        self.closest[query] = sd.closest
-        self.normal[query] = sd.normal
-        self.remember(query, sd.triangle)
-
-    def _update(self, rows: np.ndarray) -> None:
-        """Per label, the largest depth over the vertices computed so far."""
-        label, vertex = rows[:, 0], rows[:, 1]
-        inside = self.signed[vertex] < 0  # NaN (not computed) compares False
-        if not inside.any():
-            return
-        lab_in, ver_in = label[inside], vertex[inside]
-        reach = -self.signed[ver_in]
-        order = np.lexsort((-reach, lab_in))  # rows are sorted by vertex within a label
-        first = order[_group_starts(lab_in[order])]
-        self.depth[lab_in[first]] = reach[first]
-        self.deepest[lab_in[first]] = ver_in[first]
-
-    def _rounds(self, rows: np.ndarray, bound: np.ndarray) -> None:
-        """Round 1: each label's 4 candidates with the largest bound; round 2: the rest
-        whose bound still reaches the label's verified depth."""
-        label, vertex = rows[:, 0], rows[:, 1]
-        for per_label in (4, None):
-            todo = (bound[vertex] >= self.depth[label]) & np.isnan(self.signed[vertex])
-            if not todo.any():
-                return
-            lab, ver = label[todo], vertex[todo]
-            if per_label is not None:
-                order = np.lexsort((-bound[ver], lab))
-                lab, ver = lab[order], ver[order]
-                starts = _group_starts(lab)
-                rank = np.arange(lab.shape[0]) - np.repeat(
-                    starts, np.diff(np.append(starts, lab.shape[0]))
-                )
-                ver = ver[rank < per_label]
-            query = np.unique(ver)
-            self._exact(query, bound[query])
-            self._update(rows)
-
 
 def _label_points(hand, pairs, segments, normals_obj):
-    """Per label with pairs: count, contact point and normal (object frame)."""
-    labels = hand.face_labels[pairs[:, 0]]
-    order = np.argsort(labels, kind="stable")
-    labels, mid = labels[order], segments[order].mean(axis=1)
-    obj_tri = pairs[order, 1]
-    starts = _group_starts(labels)
-    counts = np.diff(np.append(starts, labels.shape[0]))
-    centroid = np.add.reduceat(mid, starts, axis=0) / counts[:, None]
-    d2 = ((mid - np.repeat(centroid, counts, axis=0)) ** 2).sum(axis=1)
-    best = np.lexsort((d2, labels))[starts]
-    return labels[starts], counts, mid[best], normals_obj[obj_tri[best]]
+    """Per label with pairs: count, contact point and normal (object frame).
+
+    Returns ``labels`` (K,) ascending, ``counts`` (K,), ``points`` (K, 3) and
+    ``normals`` (K, 3) (see :func:`~service.collision._contact_kernels.label_points`).
+    """
+    return _contact_kernels.label_points(
+        np.ascontiguousarray(hand.face_labels.take(pairs[:, 0]), dtype=np.int64),
+        hand.n_labels,
+        np.ascontiguousarray(pairs[:, 1], dtype=np.int64),
+        np.ascontiguousarray(segments, dtype=np.float64),
+        np.ascontiguousarray(normals_obj, dtype=np.float64),
+    )
 
 
 def _object_frame_contacts(hand, obj, local, pairs, segments, memory, subset):
@@ -328,22 +281,15 @@ def _near_object(obj, local: np.ndarray, margin: float, subset: np.ndarray) -> n
 
     Only the vertices ``subset`` are tested (the others are known to be out).
     """
-    lo, hi = obj.bounds[0] - margin, obj.bounds[1] + margin
-    points = local.take(subset, axis=0)
-    gap = points - obj.tree.centers[0]
     reach = obj.tree.radii[0] + margin
-    x, y, z = points[:, 0], points[:, 1], points[:, 2]
-    inside = np.zeros(local.shape[0], dtype=bool)
-    inside[subset] = (
-        (x >= lo[0])
-        & (x <= hi[0])
-        & (y >= lo[1])
-        & (y <= hi[1])
-        & (z >= lo[2])
-        & (z <= hi[2])
-        & (_sq(gap) <= reach * reach)
+    return _contact_kernels.near_box_and_sphere(
+        np.ascontiguousarray(local, dtype=np.float64),
+        np.ascontiguousarray(subset, dtype=np.int64),
+        np.ascontiguousarray(obj.bounds[0] - margin, dtype=np.float64),
+        np.ascontiguousarray(obj.bounds[1] + margin, dtype=np.float64),
+        np.ascontiguousarray(obj.tree.centers[0], dtype=np.float64),
+        float(reach * reach),
     )
-    return inside
 
 
 def _near_segments(hand, obj, local, touching, margin, depths, subset):
@@ -381,8 +327,8 @@ def _near_segments(hand, obj, local, touching, margin, depths, subset):
         reach = np.zeros(ids.shape[0])
         np.maximum.at(reach, slot, np.repeat(best, np.diff(np.append(starts, slot.shape[0]))))
         upper = np.minimum(np.minimum(bound.take(todo), reach.take(todo)), margin)
-        tri, cp[todo], dist[todo], _ = nearest_surface_points(
-            obj.tree, depths.tables, local[query], max_distance=margin, upper=upper
+        tri, cp[todo], dist[todo], _ = _distance_kernels.nearest_points(
+            *depths.mesh, depths.local.take(query, axis=0), upper, margin
         )
         depths.remember(query, tri)
     d = dist[slot]
@@ -396,108 +342,6 @@ def _near_segments(hand, obj, local, touching, margin, depths, subset):
         (int(lab), float(dd), local[ids[k]], cp[k])
         for lab, k, dd in zip(rows[first, 0], slot[first], d[first], strict=True)
     ]
-
-
-def _near_leaves(leaves, obj, rotation, shift, margin):
-    """The hand's leaves (compute order) whose spheres come within ``margin`` of the
-    object's root sphere, and those that reach it (world frame, padded for rounding)."""
-    centers, radii = leaves
-    gap = centers - (rotation @ obj.tree.centers[0] + shift)[:, None]
-    d2 = gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2]
-    reach = (radii + (obj.tree.radii[0] + margin)) * (1.0 + 1e-12) + 1e-15
-    near = (d2 <= reach * reach).nonzero()[0]
-    reach = (radii.take(near) + obj.tree.radii[0]) * (1.0 + 1e-12) + 1e-15
-    return near, near[d2.take(near) <= reach * reach]
-
-
-def _hand_triangles(hand, touching_leaves, obj, local):
-    """The hand triangles that may reach the object, with their balls and slabs.
-
-    The triangles of the hand leaves that reach the object's root sphere: ball
-    (centroid, largest corner distance, padded for rounding), against the root sphere
-    and the object's box (object frame), and the slab of the triangle's plane (unit
-    normal through the centroid, half-thickness the largest corner height: the
-    rounding of the plane). Arrays on coordinate rows: ``corners`` (3, 3, n),
-    ``center`` and ``normal`` (3, n).
-    """
-    tris = hand._leaf_triangles_compute.take(touching_leaves, axis=0).ravel()
-    tris = tris[tris >= 0]
-    corners = local.T.take(hand._face_rows.take(tris, axis=1), axis=1)
-    center = corners[:, 0] + corners[:, 1]
-    center += corners[:, 2]
-    center /= 3.0
-    offset = corners - center[:, None, :]
-    r2 = _dot_rows(offset, offset)
-    radius = np.sqrt(np.maximum(np.maximum(r2[0], r2[1]), r2[2])) * (1.0 + 1e-12) + 1e-15
-    lo, hi = obj.bounds
-    out = np.maximum(np.maximum(lo[:, None] - center, center - hi[:, None]), 0.0)
-    gap = center - obj.tree.centers[0][:, None]
-    reach = radius + obj.tree.radii[0]
-    ok = (_dot_rows(out, out) <= radius * radius) & (_dot_rows(gap, gap) <= reach * reach)
-    keep = ok.nonzero()[0]
-    tris, radius = tris.take(keep), radius.take(keep)
-    corners, center, offset = (
-        corners.take(keep, axis=2),
-        center.take(keep, axis=1),
-        offset.take(keep, axis=2),
-    )
-    normal = _cross_rows(offset[:, 1] - offset[:, 0], offset[:, 2] - offset[:, 0])
-    length = np.sqrt(_dot_rows(normal, normal))
-    normal /= np.where(length > 0.0, length, 1.0)
-    height = np.abs(_dot_rows(offset, normal[:, None, :]))
-    height = np.maximum(np.maximum(height[0], height[1]), height[2])
-    return tris, corners, center, radius, normal, height * (1.0 + 1e-9) + 1e-15
-
-
-def _candidates(hand, touching_leaves, obj, local):
-    """Hand–object triangle pairs that may intersect (a superset of the hits).
-
-    The hand triangles near the object (:func:`_hand_triangles`) descend the object's
-    tree (:func:`ball_leaf_pairs`: sphere against sphere, and the node against the
-    hand triangle's slab); each pair with an object leaf gives the leaf's triangles,
-    kept when the two triangle balls overlap, the hand ball reaches the object
-    triangle's plane and the object ball reaches the hand triangle's slab. Each test
-    only drops pairs that cannot touch (a ball or a slab holds its triangle).
-
-    Returns ``(P, 2)`` pairs ``(hand triangle, object triangle)`` and the hand
-    triangle's corners of each, (3, 3, P) coordinate rows.
-    """
-    tris, corners, center, radius, normal, thickness = _hand_triangles(
-        hand, touching_leaves, obj, local
-    )
-    if not tris.shape[0]:
-        return np.zeros((0, 2), dtype=np.int64), np.zeros((3, 3, 0))
-    tables = surface_tables(obj)
-    ball, leaf = ball_leaf_pairs(
-        obj.tree,
-        center.T,
-        radius,
-        normal.T,
-        thickness,
-        (tables.node_normal_columns, tables.node_thickness),
-    )
-    width = tables.leaf_triangles.shape[1]
-    co = tables.leaf_triangles.take(leaf, axis=0).ravel()
-    ball = ball.repeat(width)
-    real = (co >= 0).nonzero()[0]
-    co, ball = co.take(real), ball.take(real)
-    hc = center.take(ball, axis=1)
-    rh = radius.take(ball)
-    ro = tables.radii.take(co)
-    gap = tables.center_columns.take(co, axis=1)
-    gap -= hc
-    reach = rh + ro
-    lift = np.abs(_dot_rows(hc, tables.normal_columns.take(co, axis=1)) - obj.face_offsets.take(co))
-    side = np.abs(_dot_rows(gap, normal.take(ball, axis=1)))
-    ok = (_dot_rows(gap, gap) <= reach * reach) & (lift <= rh)
-    ok &= side <= ro * (1.0 + 1e-12) + 1e-15 + thickness.take(ball)
-    keep = ok.nonzero()[0]
-    ball = ball.take(keep)
-    return np.stack([tris.take(ball), co.take(keep)], axis=1), corners.take(ball, axis=2)
-
-
-def _sq(v: np.ndarray) -> np.ndarray:
-    return np.einsum("ij,ij->i", v, v)
 
 
 def collide(
@@ -553,12 +397,11 @@ def collide(
             lap("broad")
             continue  # roots apart: nothing within the margin
         local = (vertices - shift) @ rotation
-        near_leaves, touching_leaves = _near_leaves(
-            (leaf_centers, leaf_radii), obj, rotation, shift, margin
+        # subset: the only vertices that can be within the margin of the object
+        _, touching_leaves, subset = near_leaves(
+            hand, (leaf_centers, leaf_radii), obj, rotation, shift, margin
         )
-        # the only vertices that can be within the margin of the object
-        subset = np.unique(hand._leaf_vertices_compute.take(near_leaves, axis=1))
-        candidates, corners = _candidates(hand, touching_leaves, obj, local)
+        candidates, corners = candidate_pairs(hand, touching_leaves, obj, local)
         lap("broad")
         pairs = np.zeros((0, 2), dtype=np.int64)
         segments = np.zeros((0, 2, 3))

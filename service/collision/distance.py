@@ -4,17 +4,16 @@
   batched, with the feature (face, edge or vertex) it lies on (Ericson, *Real-Time
   Collision Detection*, 5.1.5: Voronoi regions from six dot products).
 * :func:`nearest_surface_points`: nearest triangle of a mesh for many points, by a
-  branch-and-bound over the mesh's :class:`~service.collision.spheres.SphereTree`, level
-  by level for all points at once. A node is dropped when a lower bound of the
-  distance to anything below it exceeds the point's upper bound (given, e.g. the
-  distance to the point's nearest triangle of the previous frame, or a greedy
-  descent; tightened at the leaves by ``|p − c| + r``): ``|p − c| − r`` for a node's
-  sphere, and on the two deepest levels and for the triangles the distance to the
-  node's (triangle's) slab-and-disc, its plane thickened by its triangles' heights and
-  cut to its reach within the plane, much tighter on a smooth surface. At the end the
-  exact point–triangle distances decide. Exact: it returns the same triangle as a
-  brute-force search (the first nearest in the tree's order on ties), whatever the
-  bounds.
+  branch-and-bound over the mesh's :class:`~service.collision.spheres.SphereTree`, one
+  depth-first descent per point, nearest child first. A node is dropped when a lower
+  bound of the distance to anything below it exceeds the point's current bound (given,
+  e.g. the distance to the point's nearest triangle of the previous frame, or a greedy
+  descent; tightened at the leaves by ``|p − c| + r`` and by every exact triangle
+  distance): ``|p − c| − r`` for a node's sphere, and on the two deepest levels and
+  for the triangles the distance to the node's (triangle's) slab-and-disc, its plane
+  thickened by its triangles' heights and cut to its reach within the plane, much
+  tighter on a smooth surface. Exact: it returns the same triangle as a brute-force
+  search (the first nearest in the tree's order on ties), whatever the bounds.
 * :func:`signed_distances`: sign from the angle-weighted pseudo-normal of the closest
   feature (Bærentzen & Aanæs, "Signed distance computation using the angle weighted
   pseudonormal", IEEE TVCG 2005): face normal on a face, the sum of the two adjacent
@@ -26,8 +25,9 @@
 Per-object tables (triangle corners, the ``(F, 7, 3)`` pseudo-normal table, the
 padded leaf table, triangle and node slabs) are computed once per
 :class:`~service.objects.ObjectModel` and cached (weakly keyed by the object). The
-kernels work on coordinate rows, ``(3, ..., N)`` arrays, with dot products summed in
-einsum's order: the bits of the plain ``(N, 3)`` formulation, several times faster.
+searches are compiled loops (:mod:`service.collision._distance_kernels`), one point
+at a time; their arithmetic is that of the ``(N, 3)`` formulation, bit for bit, with
+three-term dot products summed in einsum's order.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from service.collision.narrowphase import _cross_rows, _dot_rows
-from service.collision.spheres import _START_NODES, SphereTree, _center_columns
+from service.collision import _distance_kernels as _k
+from service.collision.spheres import SphereTree
 from service.errors import InvalidInput
 
 __all__ = [
@@ -48,6 +48,7 @@ __all__ = [
     "SurfaceTables",
     "closest_points_on_triangles",
     "greedy_upper_bounds",
+    "mesh_arrays",
     "nearest_surface_points",
     "signed_distances",
     "surface_tables",
@@ -57,7 +58,6 @@ __all__ = [
 #: Feature codes of :func:`closest_points_on_triangles`: 0 face interior, 1–3 vertex
 #: ``v0, v1, v2``, 4–6 edge ``v0v1, v1v2, v2v0``.
 FACE = 0
-_NEXT = np.array([1, 2, 0])
 
 
 def closest_points_on_triangles(points, triangles) -> tuple[np.ndarray, np.ndarray]:
@@ -79,51 +79,29 @@ def closest_points_on_triangles(points, triangles) -> tuple[np.ndarray, np.ndarr
     feature : (N,) int64
         0 face interior, 1–3 vertex ``v0, v1, v2``, 4–6 edge ``v0v1, v1v2, v2v0``.
     """
-    p = np.asarray(points, dtype=np.float64)
-    v = np.asarray(triangles, dtype=np.float64)
-    closest, feature = _closest_rows(
-        np.ascontiguousarray(p.T), np.ascontiguousarray(v.transpose(2, 1, 0))
-    )
-    return np.ascontiguousarray(closest.T), feature
+    p = _points(points)
+    v = np.ascontiguousarray(triangles, dtype=np.float64)
+    if v.shape != (p.shape[0], 3, 3):
+        raise InvalidInput(
+            f"expected `triangles` to have shape ({p.shape[0]}, 3, 3), got {v.shape}"
+        )
+    return _k.closest_pairs(p, v.reshape(-1, 9))
 
 
-def _closest_rows(p: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`closest_points_on_triangles` on coordinate rows: ``p`` (3, N), ``v``
-    (3 coordinates, 3 corners, N); returns ``closest`` (3, N) and ``feature`` (N,).
+def _points(points, name: str = "points") -> np.ndarray:
+    """``points`` as a contiguous (N, 3) float64 array, or InvalidInput."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InvalidInput(f"expected `{name}` to have shape (N, 3), got {p.shape}")
+    return p
 
-    Whole-row ufunc calls instead of einsum over short axes, the dot products summed
-    in einsum's order (:func:`~service.collision.narrowphase._dot_rows`): the same
-    bits as the (N, 3, 3) formulation.
-    """
-    n = p.shape[1]
-    e = v[:, _NEXT] - v
-    w = p[:, None, :] - v
-    ee = _dot_rows(e, e)
-    t = _dot_rows(w, e)
-    t /= np.where(ee > 0, ee, 1.0)
-    np.clip(t, 0.0, 1.0, out=t)
-    q = t * e
-    q += v
-    dq = p[:, None, :] - q
-    d2 = _dot_rows(dq, dq)
-    # argmin over the three edges, explicitly (first one on ties)
-    k = (d2[1] < d2[0]).astype(np.int64)
-    k[d2[2] < np.minimum(d2[0], d2[1])] = 2
-    flat = k * n
-    flat += np.arange(n)
-    tk = t.take(flat)
-    feature = np.where(tk <= 0.0, 1 + k, np.where(tk >= 1.0, 1 + _NEXT[k], 4 + k))
-    closest = q.reshape(3, 3 * n).take(flat, axis=1)
-    normal = _cross_rows(e[:, 0], -e[:, 2])
-    nn = _dot_rows(normal, normal)
-    orient = _dot_rows(_cross_rows(e, w), normal[:, None, :])
-    inside = ((orient[0] >= 0) & (orient[1] >= 0) & (orient[2] >= 0) & (nn > 0)).nonzero()[0]
-    if inside.shape[0]:
-        normal = normal.take(inside, axis=1)
-        lift = _dot_rows(w[:, 0].take(inside, axis=1), normal) / nn.take(inside)
-        closest[:, inside] = p.take(inside, axis=1) - lift * normal
-        feature[inside] = FACE
-    return closest, feature
+
+def _per_point(values, n: int, name: str, dtype) -> np.ndarray:
+    """One value per point as a contiguous (n,) array, or InvalidInput."""
+    out = np.ascontiguousarray(values, dtype=dtype)
+    if out.shape != (n,):
+        raise InvalidInput(f"expected `{name}` to have shape ({n},), got {out.shape}")
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -289,50 +267,73 @@ def surface_tables(obj) -> SurfaceTables:
     return tables
 
 
-def _group_starts(sorted_ids: np.ndarray) -> np.ndarray:
-    change = np.empty(sorted_ids.shape[0], dtype=bool)
-    change[:1] = True
-    np.not_equal(sorted_ids[1:], sorted_ids[:-1], out=change[1:])
-    return change.nonzero()[0]
+_MESHES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+#: The deepest levels whose nodes are tested against their slabs.
+_DISTANCE_SLABS = 2
+
+
+def mesh_arrays(tree: SphereTree, tables: SurfaceTables) -> _k.MeshArrays:
+    """The kernels' view of a mesh: its tree and tables packed in a few read-only
+    arrays (:class:`~service.collision._distance_kernels.MeshArrays`; cached per tree
+    and tables)."""
+    cached = _MESHES.get(tree)
+    if cached is not None and cached[0] is tables:
+        return cached[1]
+    ls = tree.level_start
+    nodes = np.concatenate(
+        [
+            tree.centers,
+            tree.radii[:, None],
+            tables.node_normal_columns.T,
+            tables.node_thickness[:, None],
+            tables.node_disc[:, None],
+        ],
+        axis=1,
+    )
+    faces = np.concatenate(
+        [
+            tables.triangles.reshape(-1, 9),
+            tables.centroid_columns.T,
+            tables.normal_columns.T,
+            tables.thickness[:, None],
+            tables.disc_radii[:, None],
+        ],
+        axis=1,
+    )
+    layout = [
+        ls[max(tree.depth - _DISTANCE_SLABS, 0)],
+        ls[-2],
+        tree.depth * max(int(tree.child_count.max()), 1) + 1,  # a descent's stack
+    ]
+    mesh = _k.MeshArrays(
+        nodes=np.ascontiguousarray(nodes, dtype=np.float64),
+        links=np.stack([tree.child_start, tree.child_count], axis=1).astype(np.int64),
+        faces=np.ascontiguousarray(faces, dtype=np.float64),
+        pseudo_normals=np.ascontiguousarray(tables.pseudo_normals, dtype=np.float64),
+        leaves=np.ascontiguousarray(tables.leaf_triangles, dtype=np.int64),
+        layout=np.array(layout, dtype=np.int64),
+    )
+    for array in mesh:
+        array.flags.writeable = False
+    _MESHES[tree] = (tables, mesh)
+    return mesh
 
 
 def greedy_upper_bounds(tree: SphereTree, tables: SurfaceTables, points) -> np.ndarray:
     """(N,) exact distance to the triangles of one leaf, found by a greedy descent.
 
     At every level each point steps into the child whose centre is nearest; the exact
-    distance to the reached leaf's triangles is an upper bound of the true one, and
-    usually equal to it, which makes the branch and bound prune hard from the root on.
+    distance to the reached leaf's triangles (padded for rounding) is an upper bound of
+    the true one, and usually equal to it, which makes the branch and bound prune hard
+    from the root on.
+
+    Parameters
+    ----------
+    tree : SphereTree
+    tables : SurfaceTables
+    points : (N, 3) float64
     """
-    return _greedy(tree, tables, np.asarray(points, dtype=np.float64))[0]
-
-
-def _greedy(tree: SphereTree, tables: SurfaceTables, points: np.ndarray):
-    """:func:`greedy_upper_bounds` and the triangle that gives each bound."""
-    n = points.shape[0]
-    q = np.ascontiguousarray(points.T)
-    xyz = _center_columns(tree)
-    ni = np.zeros(n, dtype=np.int64)
-    rows = np.arange(n)
-    for _ in range(tree.depth - 1):
-        k = int(tree.child_count[ni[0]])
-        children = tree.child_start.take(ni)[:, None] + np.arange(k)
-        diff = xyz.take(children, axis=1)
-        diff -= q[:, :, None]
-        diff *= diff
-        d2 = diff[0]
-        d2 += diff[1]
-        d2 += diff[2]
-        ni = children.take(rows * k + np.argmin(d2, axis=1))
-    tris = tables.leaf_triangles.take(ni - tree.level_start[-2], axis=0)
-    tris = np.where(tris >= 0, tris, tris[:, :1])  # padding repeats the first triangle
-    width = tris.shape[1]
-    repeated = q.repeat(width, axis=1)
-    cp, _ = _closest_rows(repeated, tables.triangle_rows.take(tris.ravel(), axis=2))
-    repeated -= cp
-    d2 = _dot_rows(repeated, repeated).reshape(n, width)
-    pick = np.argmin(d2, axis=1)
-    best = d2.take(rows * width + pick)
-    return np.sqrt(best) * (1.0 + 1e-12) + 1e-15, tris.take(rows * width + pick)
+    return _k.greedy_bounds(*mesh_arrays(tree, tables), _points(points))[0]
 
 
 def triangle_upper_bounds(tables: SurfaceTables, points, triangles) -> np.ndarray:
@@ -346,63 +347,29 @@ def triangle_upper_bounds(tables: SurfaceTables, points, triangles) -> np.ndarra
     tables : SurfaceTables
     points : (N, 3) float64
     triangles : (N,) int64
-        One triangle id per point.
+        One triangle id per point, in ``0 .. F - 1``.
     """
-    p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).T)
-    cp, _ = _closest_rows(p, tables.triangle_rows.take(triangles, axis=2))
-    p -= cp
-    return np.sqrt(_dot_rows(p, p)) * (1.0 + 1e-12) + 1e-15
+    p = _points(points)
+    tris = _per_point(triangles, p.shape[0], "triangles", np.int64)
+    n_tri = tables.triangles.shape[0]
+    if tris.shape[0] and (tris.min() < 0 or tris.max() >= n_tri):
+        raise InvalidInput(
+            f"expected `triangles` to hold ids in [0, {n_tri}), "
+            f"got ids from {tris.min()} to {tris.max()}"
+        )
+    return _k.triangle_bounds(tables.triangles.reshape(-1, 9), p, tris)
 
 
-def _row_min(x: np.ndarray) -> np.ndarray:
-    """Minimum over the (short) last axis of a 2-D array, by halving its width
-    (numpy's reduction over a short trailing axis is many times slower)."""
-    while x.shape[1] > 1 and x.shape[1] % 2 == 0:
-        half = x.shape[1] // 2
-        x = np.minimum(x[:, :half], x[:, half:])
-    out = x[:, 0].copy()
-    for j in range(1, x.shape[1]):
-        np.minimum(out, x[:, j], out=out)
-    return out
-
-
-_DISTANCE_SLABS = 2
-
-
-def _slab_bound(gap, normal, thickness, disc):
-    """Squared lower bound of the distances from points to sets that lie in a slab
-    ``|n · (x − c)| <= thickness`` within ``disc`` of ``c`` along the plane, and the
-    squared distances to ``c``: ``gap = c − p`` (3, m, k) and ``normal`` (3, m, k, unit
-    or zero) are consumed, ``thickness`` and ``disc`` are (m, k)."""
-    lift = gap[0] * normal[0]
-    lift += gap[1] * normal[1]
-    lift += gap[2] * normal[2]
-    normal *= lift
-    gap -= normal
-    gap *= gap
-    flat = gap[0]
-    flat += gap[1]
-    flat += gap[2]
-    np.abs(lift, out=lift)
-    d2 = lift * lift
-    d2 += flat
-    np.sqrt(flat, out=flat)
-    flat -= disc
-    np.maximum(flat, 0.0, out=flat)
-    lift -= thickness
-    np.maximum(lift, 0.0, out=lift)
-    lift *= lift
-    flat *= flat
-    flat += lift
-    return flat, d2
-
-
-def _reach2(best, rows):
-    """(m, 1) squared pruning radius of the rows' points: their bound, padded so that
-    rounding never drops the nearest triangle (nor one tied with it)."""
-    reach = best.take(rows) * (1.0 + 1e-9) + 1e-12
-    reach *= reach
-    return reach[:, None]
+def _search_input(tree, tables, points, max_distance, upper):
+    """Validated arguments ``(*mesh, points, upper, max_distance)`` of the search
+    kernels; the greedy bounds where ``upper`` is omitted."""
+    p = _points(points)
+    mesh = mesh_arrays(tree, tables)
+    if upper is None:
+        upper = _k.greedy_bounds(*mesh, p)[0]
+    else:
+        upper = _per_point(upper, p.shape[0], "upper", np.float64)
+    return (*mesh, p, upper, float(max_distance))
 
 
 def nearest_surface_points(
@@ -435,95 +402,7 @@ def nearest_surface_points(
     feature : (N,) int64
         Feature code of the closest point (see :func:`closest_points_on_triangles`).
     """
-    points = np.asarray(points, dtype=np.float64)
-    n = points.shape[0]
-    triangle = np.full(n, -1, dtype=np.int64)
-    closest = np.full((n, 3), np.nan)
-    distance = np.full(n, np.inf)
-    feature = np.zeros(n, dtype=np.int64)
-    if not n:
-        return triangle, closest, distance, feature
-    if upper is None:
-        upper = greedy_upper_bounds(tree, tables, points)
-    best = np.minimum(upper, float(max_distance))
-    # level by level from the deepest level with at most 16 nodes, all points at once,
-    # in blocks (rows, k) of a point against the k children of a node kept
-    q = np.ascontiguousarray(points.T)
-    xyz = _center_columns(tree)
-    ls, levels = tree.level_start, tree.depth
-    level = 0
-    while level + 1 < levels and ls[level + 2] - ls[level + 1] <= _START_NODES:
-        level += 1
-    rows = np.arange(n)
-    nodes = np.arange(ls[level], ls[level + 1])[None, :].repeat(n, axis=0)
-    slabs = levels - _DISTANCE_SLABS  # the first level tested against the nodes' slabs
-    while True:
-        k = nodes.shape[1]
-        gap = xyz.take(nodes, axis=1)
-        gap -= q.take(rows, axis=1)[:, :, None]
-        if level >= slabs:  # the node's slab and disc: far tighter than its sphere
-            normal = tables.node_normal_columns.take(nodes, axis=1)
-            lower, d2 = _slab_bound(
-                gap, normal, tables.node_thickness.take(nodes), tables.node_disc.take(nodes)
-            )
-        else:
-            gap *= gap
-            d2 = gap[0]
-            d2 += gap[1]
-            d2 += gap[2]
-            lower = None
-        r = tree.radii.take(nodes)
-        if level + 1 == levels:  # leaves: tighten the bounds by d + r
-            np.sqrt(d2, out=d2)
-            d2 += r
-            np.minimum.at(best, rows, _row_min(d2))
-        if lower is None:  # d <= r + best, squared
-            r += best.take(rows)[:, None]
-            r *= r
-            hit = (d2 <= r).ravel().nonzero()[0]
-        else:
-            hit = (lower <= _reach2(best, rows)).ravel().nonzero()[0]
-        if not hit.shape[0]:
-            return triangle, closest, distance, feature
-        rows, nodes = rows.take(hit // k), nodes.take(hit)
-        level += 1
-        if level == levels:
-            break
-        k = int(tree.child_count[nodes[0]])
-        nodes = tree.child_start.take(nodes)[:, None] + np.arange(k)
-    # the leaves' triangles: the same bound from the disc around the centroid in the
-    # triangle's plane (height over the plane, distance to the disc within it), much
-    # tighter than the triangle's ball, before the exact distances
-    tris = tables.leaf_triangles.take(nodes - ls[-2], axis=0)
-    width = tris.shape[1]
-    real = tris >= 0
-    tris = np.where(real, tris, 0)
-    gap = tables.centroid_columns.take(tris, axis=1)
-    gap -= q.take(rows, axis=1)[:, :, None]
-    lower, _ = _slab_bound(
-        gap,
-        tables.normal_columns.take(tris, axis=1),
-        tables.thickness.take(tris),
-        tables.disc_radii.take(tris),
-    )
-    lower[~real] = np.inf
-    hit = (lower <= _reach2(best, rows)).ravel().nonzero()[0]
-    qi, tris = rows.take(hit // width), tris.take(hit)
-    pq = q.take(qi, axis=1)
-    cp, feat = _closest_rows(pq, tables.triangle_rows.take(tris, axis=2))
-    pq -= cp
-    d2 = _dot_rows(pq, pq)
-    order = np.lexsort((d2, qi))
-    first = order[_group_starts(qi[order])]
-    owner = qi[first]
-    triangle[owner] = tris[first]
-    closest[owner] = cp[:, first].T
-    distance[owner] = np.sqrt(d2[first])
-    feature[owner] = feat[first]
-    far = distance > max_distance
-    triangle[far], distance[far], feature[far] = -1, np.inf, 0
-    closest[far] = np.nan
-    return triangle, closest, distance, feature
+    return _k.nearest_points(*_search_input(tree, tables, points, max_distance, upper))
 
 
 class SignedDistances(NamedTuple):
@@ -534,11 +413,12 @@ class SignedDistances(NamedTuple):
     distance : (N,) float64
         Signed distance, negative inside (inf where farther than ``max_distance``).
     closest : (N, 3) float64
-        Closest surface point.
+        Closest surface point (NaN where not found).
     triangle : (N,) int64
         Triangle of the closest point (-1 where not found).
     normal : (N, 3) float64
-        Unit pseudo-normal of the closest feature (outward for a watertight mesh).
+        Unit pseudo-normal of the closest feature (outward for a watertight mesh; zero
+        where not found).
     """
 
     distance: np.ndarray
@@ -566,14 +446,5 @@ def signed_distances(obj, points, max_distance: float = np.inf, upper=None) -> S
         Exact for watertight objects (negative inside); for open meshes the sign
         tells the side of the nearest surface piece.
     """
-    points = np.asarray(points, dtype=np.float64)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise InvalidInput(f"expected `points` to have shape (N, 3), got {points.shape}")
-    tables = surface_tables(obj)
-    tri, cp, dist, feat = nearest_surface_points(obj.tree, tables, points, max_distance, upper)
-    found = tri >= 0
-    normal = np.zeros_like(points)
-    normal[found] = tables.pseudo_normals[tri[found], feat[found]]
-    side = np.einsum("ij,ij->i", points - np.where(found[:, None], cp, 0.0), normal)
-    signed = np.where(side < 0, -dist, dist)
-    return SignedDistances(signed, cp, tri, normal)
+    inputs = _search_input(obj.tree, surface_tables(obj), points, max_distance, upper)
+    return SignedDistances(*_k.signed_points(*inputs))

@@ -40,16 +40,16 @@ Design
   convex). Radii are exact up to rounding (about 1e-16 relative); there is no padding.
 * **Refit cost.** Build precomputes, per leaf, the distinct vertex ids of its
   triangles (a padded ``(W, n_leaves)`` table) and a "compute order" of the nodes in
-  which a node's children are one stride apart; a refit is then one gather and a few
-  whole-array ufunc calls for the leaves, ten per internal level (on ``n_leaves``
-  entries each) and one permutation back to the stored order.
+  which a node's children are one stride apart; a refit is then one compiled loop
+  over the leaves (:data:`~service.jit.kernel`), one per internal level and one
+  permutation back to the stored order.
 * **Per-frame refit for collisions** (:meth:`SphereTreeRefitter.leaves_and_root`):
   only the leaf spheres and the root, the values :meth:`~SphereTreeRefitter.refit`
   gives them (the root's box is the box of the leaves' boxes; its radius is a maximum
   over the leaves either way), about half the cost of the full refit.
-* **One-sided traversal** (:func:`ball_leaf_pairs`): query balls (the hand's triangles)
-  stay whole while one tree is descended level by level, all (ball, node) pairs of a
-  level at once in ``(rows, children)`` blocks; optionally with slabs on both sides.
+* **One-sided traversal** (:func:`~service.collision.broadphase.ball_leaf_pairs`):
+  query balls (the hand's triangles) each descend one tree; optionally with slabs on
+  both sides.
 * **Traversal** (:func:`overlapping_leaf_pairs`) works on pairs of nodes of the two
   trees, all pairs of one step at once: test, drop the pairs whose spheres are apart,
   keep leaf x leaf pairs, and replace every other pair by the children of its node
@@ -64,7 +64,6 @@ rigid transform into A's frame; only centres move (rigid motion keeps radii).
 from __future__ import annotations
 
 import dataclasses
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,12 +76,12 @@ from service.collision._layout import (
     split_bounds,
 )
 from service.errors import InvalidInput
+from service.jit import kernel
 
 __all__ = [
     "SphereLevel",
     "SphereTree",
     "SphereTreeRefitter",
-    "ball_leaf_pairs",
     "build_sphere_tree",
     "candidate_triangle_pairs",
     "overlapping_leaf_pairs",
@@ -118,12 +117,12 @@ class SphereLevel:
 
 @dataclass(frozen=True, eq=False)
 class _RefitPlan:
-    """Index arrays that turn a refit into a few whole-array numpy calls.
+    """Index arrays of a refit.
 
     Refits run in a *compute order* in which the children of node ``p`` of a level
-    with ``n`` nodes are nodes ``p, p + n, ..., p + (k - 1) n`` of the next level, so a
-    reduction over children is a reduction over the leading axis of a ``(k, n)``
-    reshape (fast in numpy, unlike a reduction over a short trailing axis).
+    with ``n`` nodes are nodes ``p, p + n, ..., p + (k - 1) n`` of the next level, and
+    the leaves below it ``p, p + n, ...`` of the leaf level
+    (:func:`_fit_parents_kernel`).
     """
 
     fanout: tuple[int, ...]  # children per node, per internal level
@@ -251,18 +250,12 @@ class SphereTreeRefitter:
     """
 
     def __init__(self, tree: SphereTree) -> None:
-        plan = tree._plan
-        n_leaves, n_nodes = tree.n_leaves, tree.n_nodes
+        n_nodes = tree.n_nodes
         self.tree = tree
-        self._vt = np.empty((3, tree.n_vertices))
-        self._points = np.empty((3, plan.width * n_leaves))
-        self._d2 = np.empty((plan.width, n_leaves))
         self._lo = np.empty((3, n_nodes))
         self._hi = np.empty((3, n_nodes))
         self._c = np.empty((3, n_nodes))
         self._r = np.empty(n_nodes)
-        self._gap = np.empty((3, n_leaves))
-        self._dist = np.empty(n_leaves)
 
     def refit(self, vertices) -> SphereTree:
         """The tree with spheres fitted to new vertex positions.
@@ -282,8 +275,7 @@ class SphereTreeRefitter:
             raise InvalidInput(
                 f"expected `vertices` to have shape ({tree.n_vertices}, 3), got {vertices.shape}"
             )
-        self._vt[...] = vertices.T
-        self._fit()
+        self._fit(vertices)
         to_storage = tree._plan.to_storage
         radii = self._r.take(to_storage)
         if not np.isfinite(radii[0]):  # NaN or infinity anywhere reaches the root
@@ -313,8 +305,7 @@ class SphereTreeRefitter:
             raise InvalidInput(
                 f"expected `vertices` to have shape ({tree.n_vertices}, 3), got {vertices.shape}"
             )
-        self._vt[...] = vertices.T
-        first = self._fit_leaves()
+        first = self._fit_leaves(vertices)
         n = tree.n_leaves
         if tree.depth > 1:
             self._fit_parents(0, 1, first, first + n, n)
@@ -332,57 +323,111 @@ class SphereTreeRefitter:
         order[plan.to_storage[first:] - first] = np.arange(self.tree.n_leaves)
         return order
 
-    def _fit_leaves(self) -> int:
-        plan = self.tree._plan
-        ls = self.tree.level_start
-        lo_all, hi_all, c_all, r_all = self._lo, self._hi, self._c, self._r
-        first, n, width = int(ls[-2]), self.tree.n_leaves, plan.width
-        # leaves: box of the distinct vertices, exact radius around its centre
-        self._vt.take(plan.leaf_table, axis=1, out=self._points, mode="clip")
-        points = self._points.reshape(3, width, n)
-        lo, hi, c, r = lo_all[:, first:], hi_all[:, first:], c_all[:, first:], r_all[first:]
-        np.minimum.reduce(points, axis=1, out=lo)
-        np.maximum.reduce(points, axis=1, out=hi)
-        np.add(lo, hi, out=c)
-        np.multiply(c, 0.5, out=c)
-        np.subtract(points, c[:, None, :], out=points)
-        np.multiply(points, points, out=points)
-        d2 = self._d2
-        np.add.reduce(points, axis=0, out=d2)
-        np.maximum.reduce(d2, axis=0, out=r)
-        np.sqrt(r, out=r)
+    def _fit_leaves(self, vertices: np.ndarray) -> int:
+        """Leaf boxes and spheres (:func:`_fit_leaves_kernel`); the first leaf's index."""
+        tree = self.tree
+        first = int(tree.level_start[-2])
+        finite = _fit_leaves_kernel(
+            _read_only(vertices),
+            tree._plan.leaf_table,
+            tree.n_leaves,
+            first,
+            self._lo,
+            self._hi,
+            self._c,
+            self._r,
+        )
+        if not finite:
+            raise InvalidInput("expected finite `vertices`, got NaN or infinity")
         return first
 
     def _fit_parents(self, a: int, b: int, cb: int, ce: int, k: int) -> None:
         """Nodes ``a:b`` from their ``k`` children each, nodes ``cb:ce``."""
-        n_p = b - a
-        lo_all, hi_all, c_all, r_all = self._lo, self._hi, self._c, self._r
         first, n = int(self.tree.level_start[-2]), self.tree.n_leaves
-        lo, hi, c, r = lo_all[:, a:b], hi_all[:, a:b], c_all[:, a:b], r_all[a:b]
-        np.minimum.reduce(lo_all[:, cb:ce].reshape(3, k, n_p), axis=1, out=lo)
-        np.maximum.reduce(hi_all[:, cb:ce].reshape(3, k, n_p), axis=1, out=hi)
-        np.add(lo, hi, out=c)
-        np.multiply(c, 0.5, out=c)
-        below = n // n_p
-        gap = self._gap.reshape(3, below, n_p)
-        np.subtract(c_all[:, first:].reshape(3, below, n_p), c[:, None, :], out=gap)
-        np.multiply(gap, gap, out=gap)
-        dist = self._dist.reshape(below, n_p)
-        np.add.reduce(gap, axis=0, out=dist)
-        np.sqrt(dist, out=dist)
-        np.add(dist, r_all[first:].reshape(below, n_p), out=dist)
-        np.maximum.reduce(dist, axis=0, out=r)
+        _fit_parents_kernel(a, b, cb, k, first, n, self._lo, self._hi, self._c, self._r)
 
-    def _fit(self) -> None:
+    def _fit(self, vertices: np.ndarray) -> None:
         plan = self.tree._plan
         ls = self.tree.level_start
-        self._fit_leaves()
+        self._fit_leaves(vertices)
         # internal levels, bottom up: box of the children's boxes; the sphere around
         # every leaf sphere below (in compute order the leaves below node q of a level
         # of n nodes are q, q + n, q + 2n, ...: one (3, n_leaves / n, n) reshape)
         for level in range(ls.shape[0] - 3, -1, -1):
             a, b, e = int(ls[level]), int(ls[level + 1]), int(ls[level + 2])
             self._fit_parents(a, b, b, e, plan.fanout[level])
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """A contiguous float64 read-only view (or copy) of ``array``, for a kernel."""
+    array = np.ascontiguousarray(array, dtype=np.float64)
+    if array.flags.writeable:
+        array = array.view()
+        array.flags.writeable = False
+    return array
+
+
+@kernel
+def _fit_leaves_kernel(vertices, leaf_table, n, first, lo, hi, c, r):
+    """Leaf boxes, centres and radii of ``n`` leaves into nodes ``first:`` of the
+    compute-order buffers (coordinate rows); False if a vertex is not finite.
+
+    ``leaf_table`` is the ``(W, n)`` vertex table of the leaves, flat. The arithmetic
+    is the numpy formulation's: centre ``(lo + hi) * 0.5``, squared distances summed
+    ``x, y, z`` in order, the radius the square root of their largest.
+    """
+    width = leaf_table.shape[0] // n
+    finite = True
+    for leaf in range(n):
+        node = first + leaf
+        for a in range(3):
+            low = high = vertices[leaf_table[leaf], a]
+            for w in range(width):
+                x = vertices[leaf_table[w * n + leaf], a]
+                finite &= np.isfinite(x)
+                low = min(low, x)
+                high = max(high, x)
+            lo[a, node] = low
+            hi[a, node] = high
+            c[a, node] = (low + high) * 0.5
+        r2 = 0.0
+        for w in range(width):
+            v = leaf_table[w * n + leaf]
+            dx = vertices[v, 0] - c[0, node]
+            dy = vertices[v, 1] - c[1, node]
+            dz = vertices[v, 2] - c[2, node]
+            r2 = max(r2, dx * dx + dy * dy + dz * dz)
+        r[node] = np.sqrt(r2)
+    return finite
+
+
+@kernel
+def _fit_parents_kernel(a, b, cb, k, first, n, lo, hi, c, r):
+    """Nodes ``a:b`` of the compute-order buffers from their ``k`` children each, from
+    node ``cb`` on (node ``a + p``'s children are ``cb + p + j (b - a)``), and the
+    ``n`` leaves from node ``first`` on (those below ``a + p`` are
+    ``first + p + i (b - a)``): box of the children's boxes, centre ``(lo + hi) * 0.5``,
+    radius the largest ``|c - c_j| + r_j`` over the leaves ``j`` below.
+    """
+    n_p = b - a
+    for p in range(n_p):
+        node = a + p
+        for axis in range(3):
+            low, high = lo[axis, cb + p], hi[axis, cb + p]
+            for j in range(1, k):
+                low = min(low, lo[axis, cb + j * n_p + p])
+                high = max(high, hi[axis, cb + j * n_p + p])
+            lo[axis, node] = low
+            hi[axis, node] = high
+            c[axis, node] = (low + high) * 0.5
+        reach = 0.0
+        for i in range(n // n_p):
+            leaf = first + i * n_p + p
+            dx = c[0, leaf] - c[0, node]
+            dy = c[1, leaf] - c[1, node]
+            dz = c[2, leaf] - c[2, node]
+            reach = max(reach, np.sqrt(dx * dx + dy * dy + dz * dz) + r[leaf])
+        r[node] = reach
 
 
 def _with_spheres(tree: SphereTree, centers: np.ndarray, radii: np.ndarray) -> SphereTree:
@@ -659,118 +704,3 @@ def candidate_triangle_pairs(
     tri_a = tree_a.tri_order[tree_a.leaf_tri_start[la][pair] + local // cb]
     tri_b = tree_b.tri_order[tree_b.leaf_tri_start[lb][pair] + local % cb]
     return np.stack([tri_a, tri_b], axis=1)
-
-
-_COLUMNS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-#: :func:`ball_leaf_pairs` starts at the deepest level with at most this many nodes
-_START_NODES = 16
-_SLAB_LEVELS = 2  # the slab test pays off on the two deepest levels only
-
-
-def _center_columns(tree: SphereTree) -> np.ndarray:
-    """(3, N) the tree's centres as contiguous coordinate rows (cached per tree)."""
-    columns = _COLUMNS.get(tree)
-    if columns is None:
-        columns = _COLUMNS[tree] = _frozen(np.ascontiguousarray(tree.centers.T))
-    return columns
-
-
-def _pair_test(xyz, radii, nodes, q, qr, rows, qn, slack, node_slabs):
-    """(m, k) whether ball ``rows[i]`` reaches node ``nodes[i, j]`` (and the slabs)."""
-    d = xyz.take(nodes, axis=1)
-    d -= q.take(rows, axis=1)[:, :, None]
-    r = radii.take(nodes)
-    ball_r = qr.take(rows)[:, None]
-    if qn is not None:  # the node's sphere against the ball's slab
-        n = qn.take(rows, axis=1)
-        h = d[0] * n[0][:, None]
-        h += d[1] * n[1][:, None]
-        h += d[2] * n[2][:, None]
-        np.abs(h, out=h)
-        h -= slack.take(rows)[:, None]
-        ok = h <= r * (1.0 + 1e-12)
-    if node_slabs is not None:  # the ball against the node's slab
-        n = node_slabs[0].take(nodes, axis=1)
-        h = d[0] * n[0]
-        h += d[1] * n[1]
-        h += d[2] * n[2]
-        np.abs(h, out=h)
-        h -= node_slabs[1].take(nodes)
-        ok &= h <= ball_r * (1.0 + 1e-12)
-    d *= d
-    d2 = d[0]
-    d2 += d[1]
-    d2 += d[2]
-    r += ball_r
-    r *= r
-    if qn is None:
-        return d2 <= r
-    ok &= d2 <= r
-    return ok
-
-
-def ball_leaf_pairs(
-    tree: SphereTree, centers, radii, normals=None, thickness=None, node_slabs=None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs of query balls and leaves of ``tree`` whose spheres overlap.
-
-    A one-sided traversal: the balls stay whole while ``tree`` is descended level by
-    level (starting at its deepest level with at most 16 nodes), all pairs of one
-    level at once. A node's sphere contains its leaves' spheres, so the pairs found
-    are the overlapping (ball, leaf) pairs.
-
-    With ``normals``, each ball also carries a slab ``|n · (x − c)| <= thickness``
-    (e.g. the plane of a triangle through its centroid; a ball and its slab together
-    bound the triangle) and a node must reach the slab too: an object triangle below
-    a node that misses a hand triangle's slab cannot touch that triangle.
-
-    Parameters
-    ----------
-    tree : SphereTree
-    centers : (n, 3) float64
-        Ball centres, in the tree's frame.
-    radii : (n,) float64
-    normals : (n, 3) float64, optional
-        Unit slab normals (zero rows: no slab test).
-    thickness : (n,) float64, optional
-        Slab half-thickness, required with ``normals``.
-    node_slabs : ((3, N), (N,)) float64, optional
-        With ``normals``: per node of ``tree`` a unit normal (coordinate rows) and a
-        half-thickness of a slab through the node's centre that holds its triangles
-        (:class:`~service.collision.distance.SurfaceTables`); the ball must reach it.
-
-    Returns
-    -------
-    ball : (K,) int64
-    leaf : (K,) int64
-        Leaf index within the leaf level; pairs sorted by ball, then leaf.
-    """
-    q = np.ascontiguousarray(np.asarray(centers, dtype=np.float64).T)
-    qr = np.asarray(radii, dtype=np.float64)
-    qn = None if normals is None else np.ascontiguousarray(np.asarray(normals).T)
-    slack = None if normals is None else np.asarray(thickness, dtype=np.float64)
-    xyz = _center_columns(tree)
-    ls = tree.level_start
-    levels = tree.depth
-    level = 0
-    while level + 1 < levels and ls[level + 2] - ls[level + 1] <= _START_NODES:
-        level += 1
-    a, b = int(ls[level]), int(ls[level + 1])
-    rows = np.arange(q.shape[1])
-    nodes = np.arange(a, b)[None, :].repeat(rows.shape[0], axis=0)
-    while True:
-        if level >= levels - _SLAB_LEVELS and qn is not None:
-            ok = _pair_test(xyz, tree.radii, nodes, q, qr, rows, qn, slack, node_slabs)
-        else:
-            ok = _pair_test(xyz, tree.radii, nodes, q, qr, rows, None, None, None)
-        hit = ok.ravel().nonzero()[0]
-        k = nodes.shape[1]
-        rows = rows.take(hit // k)
-        nodes = nodes.take(hit)
-        level += 1
-        if level == levels or not hit.shape[0]:
-            break
-        k = int(tree.child_count[nodes[0]])
-        nodes = tree.child_start.take(nodes)[:, None] + np.arange(k)
-    return rows, nodes - ls[-2]
