@@ -8,14 +8,10 @@ naming the id), builds :class:`service.thresholds.Thresholds` and places the obj
 
 from __future__ import annotations
 
-import json
-import math
 import threading
 from dataclasses import dataclass
-from typing import Any
 
 from starlette.requests import HTTPConnection
-from starlette.responses import JSONResponse
 
 from api.schemas.frames import ObjectPlacement, ThresholdsIn
 from api.sessions import SessionStore
@@ -25,7 +21,7 @@ from service.hand import HandModel
 from service.pipeline import PlacedObject, parse_object_pose, pose_dict
 from service.thresholds import Thresholds
 
-__all__ = ["JsonBytesResponse", "Scene", "get_sessions", "json_bytes", "resolve_scene"]
+__all__ = ["Scene", "get_sessions", "resolve_scene"]
 
 
 @dataclass(frozen=True)
@@ -79,36 +75,6 @@ def resolve_scene(
 
 
 # -- JSON out --------------------------------------------------------------------------
-
-
-def _finite(value: Any) -> Any:
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_finite(v) for v in value]
-    return value
-
-
-def json_bytes(content: Any) -> bytes:
-    """Compact UTF-8 JSON; a non-finite float (JSON has none) is written as null."""
-    try:
-        text = json.dumps(content, ensure_ascii=False, allow_nan=False, separators=(",", ":"))
-    except ValueError:
-        text = json.dumps(
-            _finite(content), ensure_ascii=False, allow_nan=False, separators=(",", ":")
-        )
-    return text.encode("utf-8")
-
-
-class JsonBytesResponse(JSONResponse):
-    """A JSON response rendered by :func:`json_bytes` (no validation on the way out)."""
-
-    media_type = "application/json"
-
-    def render(self, content: Any) -> bytes:
-        return json_bytes(content)
 
 
 # -- the session store on app.state ----------------------------------------------------

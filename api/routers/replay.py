@@ -31,7 +31,8 @@ from pydantic import Field, TypeAdapter, ValidationError
 
 from api.deps import get_hands, get_objects, get_settings
 from api.problems import ApiProblem, problem_responses
-from api.scene import JsonBytesResponse, resolve_scene
+from api.responses import JsonBytesResponse
+from api.scene import resolve_scene
 from api.schemas.common import StrictModel
 from api.schemas.frames import FrameIn
 from api.schemas.sessions import ReplayHeader, ReplayRequest, ReplayResult, SessionSettings

@@ -8,7 +8,8 @@ from fastapi import APIRouter, Depends
 
 from api.deps import get_hands, get_objects
 from api.problems import problem_responses
-from api.scene import JsonBytesResponse, resolve_scene
+from api.responses import JsonBytesResponse
+from api.scene import resolve_scene
 from api.schemas.frames import FrameResult, ValidateRequest
 from api.stores import HandCatalog, ObjectCatalog
 from service.pipeline import validate_frame
