@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from starlette.requests import HTTPConnection
 
+from api.engine_pool import EnginePool
 from api.metrics import Metrics
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
 
-__all__ = ["get_hands", "get_metrics", "get_objects", "get_settings"]
+__all__ = ["get_engines", "get_hands", "get_metrics", "get_objects", "get_settings"]
 
 # ``async`` because they never block: FastAPI runs a sync dependency in the thread
 # pool, a hop that costs more than the lookup.
@@ -28,3 +29,8 @@ async def get_hands(conn: HTTPConnection) -> HandCatalog:
 
 async def get_metrics(conn: HTTPConnection) -> Metrics:
     return conn.app.state.metrics
+
+
+async def get_engines(conn: HTTPConnection) -> EnginePool | None:
+    """The engine workers, or None when sessions run in the API process."""
+    return getattr(conn.app.state, "engines", None)

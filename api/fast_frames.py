@@ -24,14 +24,13 @@ the thread pool, as the route does.
 from __future__ import annotations
 
 import re
-from typing import Any
 
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
+from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from api.routers.sessions import run_frame
-from api.scene import JsonBytesResponse
 from api.schemas.frames import FrameIn
 from api.sessions import SessionStore
 
@@ -83,9 +82,9 @@ class FramePostFastPath:
         except _Declined:
             await self.app(scope, _replay(body, end, receive), send)
             return
-        await JsonBytesResponse(result)(scope, receive, send)
+        await Response(result, media_type="application/json")(scope, receive, send)
 
-    async def _answer(self, store: SessionStore, session_id: str, body: bytes) -> dict[str, Any]:
+    async def _answer(self, store: SessionStore, session_id: str, body: bytes) -> bytes:
         try:
             frame = FrameIn.model_validate_json(body)
         except ValidationError:

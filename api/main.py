@@ -30,6 +30,7 @@ from fastapi.openapi.utils import get_openapi
 from pydantic.json_schema import models_json_schema
 from starlette.concurrency import run_in_threadpool
 
+from api.engine_pool import EnginePool
 from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware
@@ -72,12 +73,16 @@ def _load(app: FastAPI) -> None:
     app.state.objects.load()
     app.state.sessions = SessionStore(settings.session_ttl_s, settings.max_sessions)
     compiled = warm_up()  # the engine's kernels, before the first client frame
+    workers = settings.engine_worker_count
+    app.state.engines = EnginePool(workers) if workers else None
     log.info(
-        "cgahand ready: %d objects, %d hands, store %s, kernels ready in %.2f s",
+        "cgahand ready: %d objects, %d hands, store %s, kernels ready in %.2f s, "
+        "%d engine workers",
         len(app.state.objects),
         len(app.state.hands),
         settings.database_path,
         compiled,
+        workers,
     )
 
 
@@ -87,6 +92,9 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
     try:
         yield
     finally:
+        engines = getattr(app.state, "engines", None)
+        if engines is not None:
+            engines.close()
         store = getattr(app.state, "store", None)
         if store is not None:
             store.close()

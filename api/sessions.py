@@ -31,9 +31,10 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
+from api.engine_pool import RemoteSession, result_json
 from api.problems import ApiProblem
 from service.errors import NotFound
-from service.pipeline import FrameResult, Session
+from service.pipeline import Session
 
 __all__ = ["SessionEntry", "SessionStore", "iso_time", "unknown_session"]
 
@@ -52,7 +53,7 @@ class SessionEntry:
     """One live session: the engine state, its settings and its lifetime."""
 
     id: str
-    engine: Session
+    engine: Session | RemoteSession
     model_id: str
     handedness: str
     skinning: str
@@ -80,12 +81,21 @@ class SessionEntry:
     def frames(self) -> int:
         return self.engine.frames
 
-    def process(self, frame: Mapping) -> FrameResult:
-        """Run one frame through the engine session, under the session's lock."""
+    def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
+        """Run one frame through the engine session, under the session's lock: the
+        result's JSON, with ``extra`` keys added."""
         with self.lock:
-            result = self.engine.process(frame)
+            if isinstance(self.engine, RemoteSession):  # in an engine worker
+                data = self.engine.process_json(frame, extra)
+            else:
+                data = result_json(self.engine, frame, extra)
             self.touch()
-        return result
+        return data
+
+    def close(self) -> None:
+        """Free the engine (a worker's session); the entry is out of the store."""
+        if isinstance(self.engine, RemoteSession):
+            self.engine.close()
 
     def summary(self) -> dict:
         with self.lock:
@@ -110,11 +120,11 @@ class SessionStore:
     def _purge(self, now: float) -> None:  # with self._lock held
         dead = [k for k, e in self._entries.items() if e.expired(now)]
         for key in dead:
-            del self._entries[key]
+            self._entries.pop(key).close()
 
     def create(
         self,
-        engine: Session,
+        engine: Session | RemoteSession,
         *,
         model_id: str,
         handedness: str,
@@ -160,6 +170,7 @@ class SessionStore:
             entry = self._entries.get(session_id)
             if entry is not None and entry.expired(now):
                 del self._entries[session_id]
+                entry.close()
                 entry = None
             if entry is None:
                 raise unknown_session(session_id)
@@ -172,6 +183,8 @@ class SessionStore:
         now = self.clock()
         with self._lock:
             entry = self._entries.pop(session_id, None)
+        if entry is not None:
+            entry.close()
         if entry is None or entry.expired(now):
             raise unknown_session(session_id)
 

@@ -7,6 +7,7 @@ stops the service before it binds its port, with a message naming the variable
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from pydantic import Field, SecretStr, ValidationError, field_validator
@@ -47,6 +48,9 @@ class Settings(BaseSettings):
         ``*`` for any; empty (default) sends no CORS headers.
     log_level : str
         ``critical``, ``error``, ``warning``, ``info`` or ``debug``.
+    engine_workers : int or None
+        Processes the sessions' engines run in (:mod:`api.engine_pool`); 0: in the API
+        process; unset (default): one per usable core, 0 on a single core.
     """
 
     model_config = SettingsConfigDict(
@@ -65,6 +69,7 @@ class Settings(BaseSettings):
     max_ws_message_bytes: int = Field(1 * MiB, ge=1024, le=1024 * MiB)
     cors_origins: str = ""
     log_level: str = "info"
+    engine_workers: int | None = Field(None, ge=0, le=64)
 
     @field_validator("api_key", mode="before")
     @classmethod
@@ -96,6 +101,17 @@ class Settings(BaseSettings):
     def database_path(self) -> Path:
         """The SQLite file, ``data_dir / "cgahand.sqlite3"``."""
         return self.data_dir / "cgahand.sqlite3"
+
+    @property
+    def engine_worker_count(self) -> int:
+        """``engine_workers``, with unset resolved for this machine."""
+        if self.engine_workers is not None:
+            return self.engine_workers
+        try:
+            cores = len(os.sched_getaffinity(0))  # the cores this process may use
+        except AttributeError:  # not on Linux
+            cores = os.cpu_count() or 1
+        return cores if cores > 1 else 0
 
     @property
     def cors_origin_list(self) -> list[str]:

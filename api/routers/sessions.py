@@ -19,16 +19,18 @@ WebSocket protocol (``/v1/sessions/{id}/stream``; the API key as a header or
 from __future__ import annotations
 
 import logging
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Depends, Response, WebSocket, status
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
-from api.deps import get_hands, get_objects, get_settings
+from api.deps import get_engines, get_hands, get_objects, get_settings
+from api.engine_pool import EngineLost, EnginePool
 from api.problems import problem_responses, validation_items
-from api.scene import JsonBytesResponse, get_sessions, json_bytes, resolve_scene
+from api.responses import JsonBytesResponse, json_bytes
+from api.scene import get_sessions, resolve_scene
 from api.schemas.frames import FrameIn, FrameResult
 from api.schemas.sessions import SessionCreate, SessionDetail, SessionOut
 from api.sessions import SessionEntry, SessionStore, iso_time, unknown_session
@@ -45,6 +47,7 @@ router = APIRouter(prefix="/sessions", tags=["sessions"])
 
 WS_CLOSE_UNKNOWN_SESSION = 4404
 WS_CLOSE_TOO_BIG = 1009
+_RESULT = {"type": "result"}  # added to each result sent on a stream
 
 Store = Annotated[SessionStore, Depends(get_sessions)]
 
@@ -78,6 +81,7 @@ def create_session(
     hands: Annotated[HandCatalog, Depends(get_hands)],
     objects: Annotated[ObjectCatalog, Depends(get_objects)],
     store: Store,
+    engines: Annotated[EnginePool | None, Depends(get_engines)],
     response: Response,
 ) -> SessionOut:
     """A hand model, skinning, thresholds and the scene's objects, tracked over time.
@@ -95,23 +99,34 @@ def create_session(
         thresholds=body.thresholds,
         placements=body.objects,
     )
-    engine = Session(scene.model, scene.objects, scene.skinning, scene.thresholds)
-    entry = store.create(
-        engine,
-        model_id=scene.model.id,
-        handedness=scene.model.handedness,
-        skinning=scene.skinning,
-        thresholds=scene.thresholds.as_dict(),
-        objects=scene.objects_out(),
-    )
+    if engines is None:
+        engine = Session(scene.model, scene.objects, scene.skinning, scene.thresholds)
+    else:
+        engine = engines.session(scene.model, scene.objects, scene.skinning, scene.thresholds)
+    try:
+        entry = store.create(
+            engine,
+            model_id=scene.model.id,
+            handedness=scene.model.handedness,
+            skinning=scene.skinning,
+            thresholds=scene.thresholds.as_dict(),
+            objects=scene.objects_out(),
+        )
+    except BaseException:
+        if engines is not None:
+            engine.close()
+        raise
     response.headers["Location"] = f"/v1/sessions/{entry.id}"
     return session_out(entry)
 
 
-def run_frame(entry: SessionEntry, frame: FrameIn) -> dict[str, Any]:
-    """One frame through the session (a frame moving an unknown object is a 422)."""
+def run_frame(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) -> bytes:
+    """One frame through the session: the result's JSON, ``extra`` keys added (a frame
+    moving an unknown object is a 422)."""
     try:
-        return entry.process(frame.engine_frame()).as_dict()
+        return entry.process_json(frame.engine_frame(), extra)
+    except EngineLost:  # its engine worker stopped: the session is gone (404)
+        raise
     except NotFound as exc:  # the session exists; the frame names a foreign object
         raise InvalidInput(str(exc)) from None
 
@@ -123,7 +138,7 @@ def run_frame(entry: SessionEntry, frame: FrameIn) -> dict[str, Any]:
     summary="Send one frame to a session",
     responses=problem_responses(400, 401, 404, 413, 422),
 )
-def post_frame(session_id: str, frame: FrameIn, store: Store) -> JsonBytesResponse:
+def post_frame(session_id: str, frame: FrameIn, store: Store) -> Response:
     """The frame's result, with the hand's state over time and the session's events.
 
     A frame's ``objects`` only move the session's objects (a held object follows the
@@ -131,7 +146,7 @@ def post_frame(session_id: str, frame: FrameIn, store: Store) -> JsonBytesRespon
     the last one + 1/90 s).
     """
     entry = store.get(session_id)
-    return JsonBytesResponse(run_frame(entry, frame))
+    return Response(run_frame(entry, frame), media_type="application/json")
 
 
 @router.get(
@@ -246,7 +261,12 @@ async def stream(
                 await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(detail))
                 return
             try:
-                result = await run_in_threadpool(run_frame, entry, frame)
+                data = await run_in_threadpool(run_frame, entry, frame, _RESULT)
+            except EngineLost as exc:
+                detail = str(exc)
+                await websocket.send_text(_error(404, detail))
+                await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(detail))
+                return
             except InvalidInput as exc:
                 await websocket.send_text(_error(422, str(exc)))
                 continue
@@ -254,7 +274,6 @@ async def stream(
                 log.error("unhandled %s in a session stream", type(exc).__name__, exc_info=exc)
                 await websocket.send_text(_error(500, "internal error; the failure was logged"))
                 continue
-            result["type"] = "result"
-            await websocket.send_text(json_bytes(result).decode("utf-8"))
+            await websocket.send_text(data.decode("utf-8"))
     except WebSocketDisconnect:
         return

@@ -24,7 +24,8 @@ __all__ = ["HAND_GLB", "TestClient", "assert_problem", "make_settings"]
 
 HAND_GLB = Path(__file__).resolve().parents[1] / "data" / "webxr-generic-hand" / "right.glb"
 
-_ISOLATED = {"api_key": None, "cors_origins": "", "log_level": "warning"}
+# engines in the test process unless a test asks for workers (api.engine_pool)
+_ISOLATED = {"api_key": None, "cors_origins": "", "log_level": "warning", "engine_workers": 0}
 
 
 def make_settings(data_dir: Path, **overrides) -> Settings:

@@ -98,19 +98,11 @@ class _Entry:
     def __init__(self, fail: bool = False) -> None:
         self.fail, self.frames = fail, 0
 
-    def process(self, frame):
+    def process_json(self, frame, extra=None) -> bytes:
         if self.fail:
             raise ValueError("engine failure")
         self.frames += 1
-        return _Result(frame)
-
-
-class _Result:
-    def __init__(self, frame) -> None:
-        self.frame = frame
-
-    def as_dict(self) -> dict:
-        return {"ok": True, "hand": self.frame["hand"]["handedness"]}
+        return json.dumps({"ok": True, "hand": frame["hand"]["handedness"]}).encode()
 
 
 class _Store:

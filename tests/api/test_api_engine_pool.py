@@ -1,0 +1,140 @@
+"""Sessions whose engines live in worker processes (CGAHAND_ENGINE_WORKERS > 0) answer
+exactly as sessions in the API process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+from api_support import TestClient, assert_problem, make_settings
+from frames_support import SPHERE, angles_frame, grasp_release_frames
+
+from api.main import create_app
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def clients(tmp_path_factory) -> tuple[TestClient, TestClient]:
+    """The same data directory served in-process and with two engine workers."""
+    data = Path(tmp_path_factory.mktemp("pool"))
+    local = TestClient(create_app(make_settings(data / "local")))
+    pooled = TestClient(create_app(make_settings(data / "pooled", engine_workers=2)))
+    with local, pooled:
+        yield local, pooled
+
+
+def _session(client) -> str:
+    r = client.post("/v1/sessions", json={"objects": SPHERE})
+    assert r.status_code == 201, r.text
+    return r.json()["session_id"]
+
+
+def _plain(result: dict) -> dict:
+    return {k: v for k, v in result.items() if k not in ("timing_ms", "type")}
+
+
+def _pool(client):
+    return client.app.state.engines
+
+
+def _wait(predicate, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.02)
+    return predicate()
+
+
+def test_sessions_in_workers_give_the_same_results_and_summary(clients):
+    local, pooled = clients
+    assert local.app.state.engines is None and len(_pool(pooled)) == 2
+    frames = grasp_release_frames()
+    sids = {c: _session(c) for c in clients}
+    results = {}
+    for c, sid in sids.items():
+        results[c] = [c.post(f"/v1/sessions/{sid}/frames", json=f).json() for f in frames]
+    assert [_plain(r) for r in results[local]] == [_plain(r) for r in results[pooled]]
+    assert {r["hand_state"] for r in results[pooled]} >= {"free", "manipulating"}
+    detail = {c: c.get(f"/v1/sessions/{sid}").json() for c, sid in sids.items()}
+    assert detail[pooled]["frames"] == len(frames)
+    assert detail[local]["summary"]["events"] == detail[pooled]["summary"]["events"]
+    for c, sid in sids.items():
+        assert c.delete(f"/v1/sessions/{sid}").status_code == 204
+
+
+def test_a_stream_to_a_worker_session(clients):
+    local, pooled = clients
+    frames = grasp_release_frames(steps=4, hold=2)
+    answers = {}
+    for c in clients:
+        sid = _session(c)
+        with c.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+            answers[c] = []
+            for f in frames:
+                ws.send_text(json.dumps(f))
+                answers[c].append(json.loads(ws.receive_text()))
+        c.delete(f"/v1/sessions/{sid}")
+    assert all(a["type"] == "result" for a in answers[pooled])
+    assert [_plain(a) for a in answers[local]] == [_plain(a) for a in answers[pooled]]
+
+
+def test_sessions_spread_over_the_workers_and_free_them(clients):
+    _, pooled = clients
+    pool = _pool(pooled)
+    assert [w.sessions for w in pool._workers] == [0, 0]
+    sids = [_session(pooled) for _ in range(5)]
+    assert sorted(w.sessions for w in pool._workers) == [2, 3]
+    for sid in sids:
+        pooled.delete(f"/v1/sessions/{sid}")
+    assert [w.sessions for w in pool._workers] == [0, 0]
+    # models no session uses any more are dropped by the workers
+    assert _wait(lambda: all(not w.models for w in pool._workers))
+
+
+def test_engine_errors_come_back_as_problems(clients):
+    _, pooled = clients
+    sid = _session(pooled)
+    assert pooled.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 100.0)).is_success
+    r = pooled.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 50.0))
+    assert_problem(r, 422, contains="back in time")
+    foreign = {**angles_frame(0.2, 200.0), "objects": [{"object_id": "demo-cuboid"}]}
+    assert_problem(pooled.post(f"/v1/sessions/{sid}/frames", json=foreign), 422)
+    with pooled.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.send_text(json.dumps(angles_frame(0.2, 10.0)))
+        answer = json.loads(ws.receive_text())
+        assert (answer["type"], answer["status"]) == ("error", 422)
+    assert pooled.get(f"/v1/sessions/{sid}").json()["frames"] == 1  # nothing lost
+    pooled.delete(f"/v1/sessions/{sid}")
+
+
+def test_a_stopped_worker_loses_its_sessions_and_is_started_again(clients):
+    _, pooled = clients
+    pool = _pool(pooled)
+    sid = _session(pooled)
+    worker = pooled.app.state.sessions.get(sid).engine._worker
+    os.kill(worker.process.pid, signal.SIGKILL)
+    worker.process.join(timeout=10)
+    r = pooled.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.3))
+    assert_problem(r, 404, contains="engine worker stopped")
+    with pooled.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
+        ws.send_text(json.dumps(angles_frame(0.3)))
+        assert json.loads(ws.receive_text())["status"] == 404
+    pooled.delete(f"/v1/sessions/{sid}")
+    fresh = _session(pooled)  # the stopped worker is replaced
+    assert all(w.alive for w in pool._workers)
+    assert pooled.post(f"/v1/sessions/{fresh}/frames", json=angles_frame(0.3)).is_success
+    pooled.delete(f"/v1/sessions/{fresh}")
+
+
+def test_worker_count_setting(settings_factory):
+    assert settings_factory(engine_workers=3).engine_worker_count == 3
+    assert settings_factory(engine_workers=0).engine_worker_count == 0
+    auto = settings_factory(engine_workers=None).engine_worker_count
+    cores = len(os.sched_getaffinity(0))
+    assert auto == (cores if cores > 1 else 0)
