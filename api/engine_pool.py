@@ -23,6 +23,10 @@ session's engine stopped) and the worker is started again for new sessions.
 
 from __future__ import annotations
 
+import asyncio
+import collections
+import concurrent.futures
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -77,6 +81,8 @@ def _worker_main(conn) -> None:
             op, args = conn.recv()
         except (EOFError, OSError, KeyboardInterrupt):
             return
+        if op == "stop":
+            return
         try:
             value = _handle(op, args, models, sessions)
         except EngineError as exc:
@@ -129,14 +135,26 @@ def _session(sessions: dict, sid: str) -> tuple[Session, list[str]]:
 # -- the API side ------------------------------------------------------------------------
 
 
+_LOST = "the session's engine worker stopped; start a new session"
+
+
 class _Worker:
-    """One worker process and its pipe (one request in flight, under ``lock``)."""
+    """One worker process and its pipe.
+
+    Requests are written under ``send_lock`` by whichever thread or coroutine makes
+    them; a reader thread takes the replies (the worker answers in order) and hands
+    each to the oldest waiter: a thread blocked in :meth:`call`, or a coroutine
+    awaiting :meth:`call_async` (woken on its event loop, no thread-pool hop). When
+    the pipe breaks every waiter gets :class:`EngineLost`.
+    """
 
     def __init__(self, context) -> None:
-        self.lock = threading.Lock()  # one request in flight
+        self.send_lock = threading.Lock()
         self.admin = threading.Lock()  # session creation and dropping, one at a time
         self.sessions = 0
         self.models: set[str] = set()  # model keys this worker holds
+        self._waiters: collections.deque = collections.deque()
+        self._dead = False
         parent, child = context.Pipe()
         self.process = context.Process(
             target=_worker_main, args=(child,), name="cgahand-engine", daemon=True
@@ -144,35 +162,83 @@ class _Worker:
         self.process.start()
         child.close()
         self.conn = parent
+        self._reader = threading.Thread(target=self._read_loop, name="cgahand-replies")
 
     def wait_ready(self) -> None:
         if not self.conn.poll(_START_TIMEOUT_S):
             raise RuntimeError("an engine worker did not start in time")
         self.conn.recv()
+        self._reader.daemon = True
+        self._reader.start()
 
     @property
     def alive(self) -> bool:
-        return self.process.is_alive()
+        return not self._dead and self.process.is_alive()
 
-    def call(self, op: str, *args: Any) -> Any:
-        with self.lock:
+    def _read_loop(self) -> None:
+        while True:
+            try:
+                reply = self.conn.recv()
+            except (EOFError, OSError):
+                break
+            self._waiters.popleft()(reply)
+        with self.send_lock:
+            self._dead = True
+        while self._waiters:
+            self._waiters.popleft()(("lost", None))
+
+    def _send(self, op: str, args: tuple, waiter) -> None:
+        with self.send_lock:
+            if self._dead:
+                raise EngineLost(_LOST)
+            self._waiters.append(waiter)
             try:
                 self.conn.send((op, args))
-                status, value = self.conn.recv()
-            except (EOFError, OSError, BrokenPipeError):
-                raise EngineLost(
-                    "the session's engine worker stopped; start a new session"
-                ) from None
-        if status == "error":
-            raise value
-        return value
+            except OSError:
+                pass  # the reader sees the broken pipe and fails the waiter
+
+    @staticmethod
+    def _unpack(reply: tuple) -> Any:
+        status, value = reply
+        if status == "ok":
+            return value
+        if status == "lost":
+            raise EngineLost(_LOST)
+        raise value
+
+    def call(self, op: str, *args: Any) -> Any:
+        """A request from a thread: blocks until the worker answers."""
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        self._send(op, args, done.set_result)
+        return self._unpack(done.result())
+
+    async def call_async(self, op: str, *args: Any) -> Any:
+        """A request from a coroutine: the event loop goes on while the worker works."""
+        loop = asyncio.get_running_loop()
+        done = loop.create_future()
+
+        def deliver(reply: tuple) -> None:
+            loop.call_soon_threadsafe(_settle, done, reply)
+
+        self._send(op, args, deliver)
+        return self._unpack(await done)
 
     def close(self) -> None:
-        self.conn.close()
+        """Stop the worker (it ends its loop; the reader then sees the pipe close)."""
+        with contextlib.suppress(EngineLost):
+            self._send("stop", (), lambda reply: None)
         self.process.join(timeout=5)
         if self.process.is_alive():
             self.process.kill()
             self.process.join(timeout=5)
+        if self._reader.is_alive():
+            self._reader.join(timeout=5)
+        self.conn.close()
+
+
+def _settle(future: asyncio.Future, reply: tuple) -> None:
+    if not future.done():  # the waiting coroutine may have been cancelled
+        future.set_result(reply)
 
 
 class RemoteSession:
@@ -186,6 +252,11 @@ class RemoteSession:
     def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
         """The frame's result as JSON bytes, with ``extra`` keys added."""
         data, self.frames = self._worker.call("frame", self._sid, dict(frame), extra)
+        return data
+
+    async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
+        """:meth:`process_json` from a coroutine, without blocking the event loop."""
+        data, self.frames = await self._worker.call_async("frame", self._sid, dict(frame), extra)
         return data
 
     def summary(self) -> dict:

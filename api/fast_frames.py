@@ -17,8 +17,9 @@ the fast path were not there:
   frame, so the application processes it again and reports the error its way).
 
 It sits inside the metrics, body-size and API-key middleware (they apply to it as to
-every request) and outside the application's own error handling. The engine runs in
-the thread pool, as the route does.
+every request) and outside the application's own error handling. A session's engine
+in this process runs in the thread pool, as the route does; one in an engine worker
+is awaited on the event loop.
 """
 
 from __future__ import annotations
@@ -26,11 +27,10 @@ from __future__ import annotations
 import re
 
 from pydantic import ValidationError
-from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from api.routers.sessions import run_frame
+from api.routers.sessions import run_frame_async
 from api.schemas.frames import FrameIn
 from api.sessions import SessionStore
 
@@ -90,8 +90,7 @@ class FramePostFastPath:
         except ValidationError:
             raise _Declined from None
         try:
-            entry = store.get(session_id)
-            return await run_in_threadpool(run_frame, entry, frame)
+            return await run_frame_async(store.get(session_id), frame)
         except Exception:  # the application answers it (the session is unchanged)
             raise _Declined from None
 

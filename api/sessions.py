@@ -92,6 +92,21 @@ class SessionEntry:
             self.touch()
         return data
 
+    @property
+    def remote(self) -> bool:
+        """Whether the engine lives in an engine worker (:mod:`api.engine_pool`)."""
+        return isinstance(self.engine, RemoteSession)
+
+    async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
+        """:meth:`process_json` for a session in an engine worker, from a coroutine.
+
+        No lock: the worker runs its requests one at a time, in the order they were
+        sent, which is what the lock guarantees in the API process.
+        """
+        data = await self.engine.process_json_async(frame, extra)
+        self.touch()
+        return data
+
     def close(self) -> None:
         """Free the engine (a worker's session); the entry is out of the store."""
         if isinstance(self.engine, RemoteSession):

@@ -19,6 +19,8 @@ WebSocket protocol (``/v1/sessions/{id}/stream``; the API key as a header or
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Response, WebSocket, status
@@ -120,15 +122,31 @@ def create_session(
     return session_out(entry)
 
 
-def run_frame(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) -> bytes:
-    """One frame through the session: the result's JSON, ``extra`` keys added (a frame
-    moving an unknown object is a 422)."""
+@contextmanager
+def _frame_errors() -> Iterator[None]:
+    """A frame moving an unknown object is a 422; a lost engine worker stays a 404."""
     try:
-        return entry.process_json(frame.engine_frame(), extra)
-    except EngineLost:  # its engine worker stopped: the session is gone (404)
+        yield
+    except EngineLost:  # the session's engine worker stopped: the session is gone
         raise
     except NotFound as exc:  # the session exists; the frame names a foreign object
         raise InvalidInput(str(exc)) from None
+
+
+def run_frame(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) -> bytes:
+    """One frame through the session (from a thread): the result's JSON, ``extra``
+    keys added."""
+    with _frame_errors():
+        return entry.process_json(frame.engine_frame(), extra)
+
+
+async def run_frame_async(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) -> bytes:
+    """:func:`run_frame` from a coroutine: a session in an engine worker is awaited on
+    the event loop; one in this process runs in the thread pool."""
+    if not entry.remote:
+        return await run_in_threadpool(run_frame, entry, frame, extra)
+    with _frame_errors():
+        return await entry.process_json_async(frame.engine_frame(), extra)
 
 
 @router.post(
@@ -261,7 +279,7 @@ async def stream(
                 await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(detail))
                 return
             try:
-                data = await run_in_threadpool(run_frame, entry, frame, _RESULT)
+                data = await run_frame_async(entry, frame, _RESULT)
             except EngineLost as exc:
                 detail = str(exc)
                 await websocket.send_text(_error(404, detail))

@@ -95,6 +95,8 @@ class _Recorder:
 
 
 class _Entry:
+    remote = False  # an engine in this process (api.sessions.SessionEntry.remote)
+
     def __init__(self, fail: bool = False) -> None:
         self.fail, self.frames = fail, 0
 
