@@ -12,13 +12,17 @@ about it. Behaviour:
   problem (``urn:cgahand:problem:too-many-sessions``) with ``Retry-After`` set to the
   seconds until the oldest idle session expires. A full store is a capacity limit of
   this replica, not a fault of the request, hence 503 rather than 409.
-- **Locking.** The engine session is not thread-safe: :meth:`SessionEntry.process`
+- **Engines.** A session's engine is a :class:`service.pipeline.Session` in this
+  process, or a :class:`api.engine_pool.RemoteSession` in an engine worker
+  (``CGAHAND_ENGINE_WORKERS``); dropping an entry frees the worker's session.
+- **Locking.** An engine session is not thread-safe: :meth:`SessionEntry.process_json`
   holds the entry's lock, so frames of one session are processed one at a time in the
   order they reach it (HTTP requests in the thread pool, a WebSocket's frames one in
-  flight). The store's own lock guards only the dict, never engine work.
+  flight); an engine worker runs its requests in the order they were sent. The store's
+  own lock guards only the dict, never engine work.
 
 Behind several replicas sessions would need a shared store (DESIGN.md §3); this one is
-per process.
+per API process (its engine workers included).
 """
 
 from __future__ import annotations
