@@ -22,7 +22,8 @@ grasp), ``none`` (no object), ``big`` (an icosphere of 20,480 triangles, r 3 cm,
 the grasp).
 
 Run: ``.venv/bin/python bench/bench_http.py`` (about 40 s; ``--quick`` for 200 frames
-and a 4 s load phase). The server needs a WebSocket implementation for uvicorn
+and a 4 s load phase; ``--engine-workers N`` sets the server's
+``CGAHAND_ENGINE_WORKERS``, default one per core). The server needs a WebSocket implementation for uvicorn
 (``websockets`` or ``wsproto``); ``httptools``, if installed, is uvicorn's faster HTTP
 parser (else h11).
 """
@@ -79,10 +80,12 @@ def _free_port() -> int:
 class Server:
     """``cgahand serve`` in a child process, stopped on exit."""
 
-    def __init__(self) -> None:
+    def __init__(self, engine_workers: int | None = None) -> None:
         self.port = _free_port()
         self.tmp = tempfile.TemporaryDirectory(prefix="cgahand-bench-")
         env = {k: v for k, v in os.environ.items() if not k.startswith("CGAHAND_")}
+        if engine_workers is not None:
+            env["CGAHAND_ENGINE_WORKERS"] = str(engine_workers)
         env.update(
             PYTHONPATH=str(ROOT) + os.pathsep + env.get("PYTHONPATH", ""),
             CGAHAND_DATA_DIR=self.tmp.name,
@@ -392,17 +395,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--scene", choices=["small", "none", "big"], default="small")
     parser.add_argument("--no-load", action="store_true", help="only the latency part")
+    parser.add_argument(
+        "--engine-workers",
+        type=int,
+        default=None,
+        help="CGAHAND_ENGINE_WORKERS of the server (default: the server's, one per core)",
+    )
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json", metavar="OUT", help="also write the figures as JSON")
     args = parser.parse_args(argv)
     if args.quick:
         args.frames, args.seconds = 200, 4.0
     figures: dict = {"scene": args.scene}
-    with Server() as server:
+    with Server(args.engine_workers) as server:
         objects = scene_objects(server.port, args.scene)
+        workers = "default" if args.engine_workers is None else args.engine_workers
         print(
-            f"scene {args.scene!r}: {len(objects)} object(s); medians / p99 in ms, "
-            f"{args.frames} frames after 50 warm-up"
+            f"scene {args.scene!r}: {len(objects)} object(s), engine workers {workers}; "
+            f"medians / p99 in ms, {args.frames} frames after 50 warm-up"
         )
         sid = new_session(server.port, objects)
         trips, engine = http_latency(server.port, sid, args.frames, 50)

@@ -63,8 +63,17 @@ class PlacedObject:
 
 def pose_dict(matrix: np.ndarray) -> dict[str, list[float]]:
     """``{"position": [x, y, z], "orientation": [x, y, z, w]}`` of a rigid matrix."""
+    position, orientation = _pose_lists(np.asarray(matrix, dtype=np.float64).tobytes())
+    return {"position": list(position), "orientation": list(orientation)}
+
+
+@lru_cache(maxsize=1024)
+def _pose_lists(raw: bytes) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Position and quaternion of a (4, 4) matrix given as its bytes (cached: an object
+    that is not moving reports the same pose every frame)."""
+    matrix = np.frombuffer(raw, dtype=np.float64).reshape(4, 4)
     q = cga.matrix_to_quaternion(matrix[:3, :3])
-    return {"position": [float(x) for x in matrix[:3, 3]], "orientation": [float(x) for x in q]}
+    return tuple(float(x) for x in matrix[:3, 3]), tuple(float(x) for x in q)
 
 
 def parse_object_pose(value: object, where: str) -> np.ndarray:
