@@ -40,6 +40,7 @@ from service.errors import InvalidInput
 from service.hand.joints import NUM_JOINTS
 from service.hand.model import HandModel
 from service.hand.transforms import invert_rigid
+from service.jit import kernel
 
 __all__ = ["METHODS", "Skinner", "joint_motions", "skin", "skinner_for"]
 
@@ -96,12 +97,14 @@ def _as_motors(motions: np.ndarray) -> np.ndarray:
 class Skinner:
     """Per-model precomputation for :meth:`skin` (built once, reused every frame).
 
-    Works component-first (``(3, V)`` rows) so that every step is a BLAS product or a
-    short run of whole-array arithmetic. Holds the ``(25, V)`` weight matrix for
-    ``lbs`` and ``dqs``; for ``cga`` the distinct (dominant joint, other joint) pairs of
-    the model with a weight matrix over them, so that a frame takes P motor logs
+    ``lbs``, ``dqs`` and ``rigid`` work component-first (``(3, V)`` rows), so that every
+    step is a BLAS product or a short run of whole-array arithmetic, with the ``(25, V)``
+    weight matrix. ``cga`` uses the distinct (dominant joint, other joint) pairs of the
+    model and per vertex its pairs and weights, so that a frame takes P motor logs
     (P ≈ 60 for the built-in hand), not 4 V, and exponentials only for the vertices
-    that blend.
+    that blend; both steps are compiled loops (:data:`~service.jit.kernel`) with the
+    closed forms of :func:`cga.rigid_log_coordinates` and
+    :func:`cga.apply_exp_coordinates_soa`.
     """
 
     def __init__(self, model: HandModel) -> None:
@@ -117,7 +120,6 @@ class Skinner:
         # the distinct (dominant, other) joint pairs of the vertices that blend
         mixed = (w[:, 1:] > 0).any(axis=1)
         self.mixed = np.flatnonzero(mixed)
-        self.rest_mixed_t = np.ascontiguousarray(v[mixed].T)
         pair_key = self.dominant[:, None] * NUM_JOINTS + j  # (V, 4)
         used = (w > 0) & (j != self.dominant[:, None])
         keys, inverse = np.unique(pair_key[used], return_inverse=True)
@@ -126,12 +128,16 @@ class Skinner:
         pair_w = np.zeros((len(keys), nv))
         np.add.at(pair_w, (inverse, np.nonzero(used)[0]), w[used])
         self.pair_weights_t = np.ascontiguousarray(pair_w[:, mixed])  # (P, V_mixed)
-        # cga works on the vertices reordered blending first, then the rigid ones, so
-        # that a frame's local positions are one concatenation; ``unorder`` maps back
-        order = np.concatenate([self.mixed, np.flatnonzero(~mixed)])
-        self.rest_rigid_t = np.ascontiguousarray(v[order[len(self.mixed) :]].T)
-        self.dominant_ordered = self.dominant[order]
-        self.unorder = np.argsort(order)
+        # cga: per vertex, its pairs and their weights (padded with pair -1)
+        self.rest = np.ascontiguousarray(v)
+        slot = np.zeros(nv, dtype=np.int64)
+        width = max(1, int(np.count_nonzero(pair_w, axis=0).max(initial=0)))
+        self.vertex_pairs = np.full((nv, width), -1, dtype=np.int64)
+        self.vertex_pair_weights = np.zeros((nv, width))
+        for p, vertex in zip(*np.nonzero(pair_w), strict=True):
+            self.vertex_pairs[vertex, slot[vertex]] = p
+            self.vertex_pair_weights[vertex, slot[vertex]] = pair_w[p, vertex]
+            slot[vertex] += 1
 
     def skin(self, motions: np.ndarray, method: str = "cga") -> np.ndarray:
         """Skinned vertices ``(V, 3)`` for joint motions ``(25, 4, 4)`` or ``(25, 32)``."""
@@ -171,20 +177,17 @@ class Skinner:
         return self._apply(rows, self.rest_t)
 
     def _cga(self, mats: np.ndarray) -> np.ndarray:
-        # logs of the relative motions M_r⁻¹ M_j of the model's (dominant, other) pairs
-        rot, t = mats[:, :3, :3], mats[:, :3, 3:]
-        rt_root = np.swapaxes(rot[self.pair_root], 1, 2)
-        rel_rot = rt_root @ rot[self.pair_other]
-        rel_t = (rt_root @ (t[self.pair_other] - t[self.pair_root]))[..., 0]
-        xi_pairs = cga.rigid_log_coordinates(rel_rot, rel_t)  # (P, 6)
-        xi = xi_pairs.T @ self.pair_weights_t  # (6, V_mixed): Σ wᵢ log(M_r⁻¹ Mᵢ)
-        # local positions in the blending-first order, then each vertex's dominant motion
-        local = np.concatenate(
-            [cga.apply_exp_coordinates_soa(xi, self.rest_mixed_t), self.rest_rigid_t], axis=1
+        # logs of the relative motions M_r⁻¹ M_j of the model's (dominant, other) pairs,
+        # then per vertex exp(Σ wᵢ log(M_r⁻¹ Mᵢ)) on the rest position and M_r on that
+        mats = np.ascontiguousarray(mats, dtype=np.float64)
+        n_pairs = self.pair_root.shape[0]
+        xi, theta = np.empty((n_pairs, 6)), np.empty(n_pairs)
+        if _pair_logs_kernel(mats, self.pair_root, self.pair_other, xi, theta):
+            far = theta > _HALF_TURN
+            _half_turn_logs(mats, self.pair_root[far], self.pair_other[far], xi, far)
+        return _blend_kernel(
+            mats, xi, self.rest, self.dominant, self.vertex_pairs, self.vertex_pair_weights
         )
-        rows = np.ascontiguousarray(mats[:, :3, :].reshape(NUM_JOINTS, 12).T)  # (12, 25)
-        moved = self._apply(rows.take(self.dominant_ordered, axis=1), local)
-        return moved.T.take(self.unorder, axis=0)  # (V, 3), model order
 
     def _cga_world(self, motors: np.ndarray) -> np.ndarray:
         xi = cga.log_coordinates(motors).T @ self.dense_t
@@ -211,6 +214,103 @@ class Skinner:
         return np.stack(
             [p0 + 2 * (w * c0 + e0) + t0, p1 + 2 * (w * c1 + e1) + t1, p2 + 2 * (w * c2 + e2) + t2]
         )
+
+
+#: :func:`cga.rigid_log_coordinates` hands rotations past this angle to the rotor log.
+_HALF_TURN = 3.0
+_TINY = 1e-300
+
+
+@kernel
+def _pair_logs_kernel(mats, root, other, xi, angles):
+    """Screw coordinates ``xi (P, 6)`` of ``M_r⁻¹ M_o`` for the pairs ``(root, other)``
+    of the rigid matrices ``mats (25, 4, 4)`` and their rotation angles ``angles (P,)``:
+    the closed forms of :func:`cga.rigid_log_coordinates`. Returns whether an angle
+    passes ``_HALF_TURN`` (those rows must then come from :func:`_half_turn_logs`)."""
+    far = False
+    m = np.empty((3, 3))
+    for p in range(root.shape[0]):
+        r, o = root[p], other[p]
+        for i in range(3):
+            for j in range(3):
+                m[i, j] = mats[r, 0, i] * mats[o, 0, j] + mats[r, 1, i] * mats[o, 1, j]
+                m[i, j] += mats[r, 2, i] * mats[o, 2, j]
+        d0 = mats[o, 0, 3] - mats[r, 0, 3]
+        d1 = mats[o, 1, 3] - mats[r, 1, 3]
+        d2 = mats[o, 2, 3] - mats[r, 2, 3]
+        t0 = mats[r, 0, 0] * d0 + mats[r, 1, 0] * d1 + mats[r, 2, 0] * d2
+        t1 = mats[r, 0, 1] * d0 + mats[r, 1, 1] * d1 + mats[r, 2, 1] * d2
+        t2 = mats[r, 0, 2] * d0 + mats[r, 1, 2] * d1 + mats[r, 2, 2] * d2
+        sx = m[2, 1] - m[1, 2]
+        sy = m[0, 2] - m[2, 0]
+        sz = m[1, 0] - m[0, 1]
+        two_sin = np.sqrt(sx * sx + sy * sy + sz * sz)
+        two_cos = m[0, 0] + m[1, 1] + m[2, 2] - 1.0
+        theta = np.arctan2(two_sin, two_cos)
+        k = (theta + _TINY) / (two_sin + 2 * _TINY)
+        w0, w1, w2 = k * sx, k * sy, k * sz
+        half = 0.5 * theta
+        alpha = (half + _TINY) / (np.tan(half) + _TINY)
+        beta = (1.0 - alpha) / (theta * theta + _TINY)
+        bt = beta * (t0 * w0 + t1 * w1 + t2 * w2)
+        xi[p, 0], xi[p, 1], xi[p, 2] = w0, w1, w2
+        xi[p, 3] = alpha * t0 + bt * w0 - 0.5 * (w1 * t2 - w2 * t1)
+        xi[p, 4] = alpha * t1 + bt * w1 - 0.5 * (w2 * t0 - w0 * t2)
+        xi[p, 5] = alpha * t2 + bt * w2 - 0.5 * (w0 * t1 - w1 * t0)
+        angles[p] = theta
+        far |= theta > _HALF_TURN
+    return far
+
+
+def _half_turn_logs(mats, root, other, xi, rows) -> None:
+    """``xi[rows]``, the screw coordinates of ``M_r⁻¹ M_o`` for the pairs ``(root,
+    other)``, from :func:`cga.rigid_log_coordinates` (the rotor log past a half turn)."""
+    rt_root = np.swapaxes(mats[root, :3, :3], 1, 2)
+    rel_rot = rt_root @ mats[other, :3, :3]
+    rel_t = (rt_root @ (mats[other, :3, 3:] - mats[root, :3, 3:]))[..., 0]
+    xi[rows] = cga.rigid_log_coordinates(rel_rot, rel_t)
+
+
+@kernel
+def _blend_kernel(mats, xi, rest, dominant, pairs, weights):
+    """Skinned vertices ``(V, 3)``: per vertex ``ξ = Σ wᵢ xi[pairsᵢ]`` (pairs ``-1``
+    unused), ``exp(ξ)`` on the rest position (the closed forms of
+    :func:`cga.apply_exp_coordinates_soa`), then the dominant joint's matrix."""
+    out = np.empty((rest.shape[0], 3))
+    for v in range(rest.shape[0]):
+        x0, x1, x2 = rest[v, 0], rest[v, 1], rest[v, 2]
+        if pairs[v, 0] >= 0:
+            w0 = w1 = w2 = v0 = v1 = v2 = 0.0
+            for k in range(pairs.shape[1]):
+                p = pairs[v, k]
+                if p < 0:
+                    break
+                c = weights[v, k]
+                w0 += c * xi[p, 0]
+                w1 += c * xi[p, 1]
+                w2 += c * xi[p, 2]
+                v0 += c * xi[p, 3]
+                v1 += c * xi[p, 4]
+                v2 += c * xi[p, 5]
+            theta2 = w0 * w0 + w1 * w1 + w2 * w2
+            theta = np.sqrt(theta2)
+            s = np.sin(theta)
+            a = (s + _TINY) / (theta + _TINY)
+            b = (1.0 - np.cos(theta)) / (theta2 + _TINY)
+            c = (theta - s) / (theta2 * theta + _TINY)
+            y0 = (w1 * x2 - w2 * x1 + v0) * b + (w1 * v2 - w2 * v1) * c + a * x0
+            y1 = (w2 * x0 - w0 * x2 + v1) * b + (w2 * v0 - w0 * v2) * c + a * x1
+            y2 = (w0 * x1 - w1 * x0 + v2) * b + (w0 * v1 - w1 * v0) * c + a * x2
+            x0, x1, x2 = (
+                w1 * y2 - w2 * y1 + x0 + v0,
+                w2 * y0 - w0 * y2 + x1 + v1,
+                w0 * y1 - w1 * y0 + x2 + v2,
+            )
+        d = dominant[v]
+        for i in range(3):
+            out[v, i] = mats[d, i, 0] * x0 + mats[d, i, 1] * x1 + mats[d, i, 2] * x2
+            out[v, i] += mats[d, i, 3]
+    return out
 
 
 _SKINNERS: weakref.WeakKeyDictionary[HandModel, Skinner] = weakref.WeakKeyDictionary()

@@ -209,3 +209,38 @@ def test_bad_input_is_refused():
         skin(hand, np.eye(4), "lbs")
     with pytest.raises(InvalidInput, match=r"\(25, 4, 4\)"):
         joint_motions(hand, np.eye(4))
+
+
+def _cga_closed_forms(skinner, mats: np.ndarray) -> np.ndarray:
+    """``cga`` skinning written with the cga functions: pair logs, weighted sums, exps."""
+    import cga
+
+    rot, t = mats[:, :3, :3], mats[:, :3, 3]
+    rt = np.swapaxes(rot[skinner.pair_root], 1, 2)
+    rel_t = np.einsum("pij,pj->pi", rt, t[skinner.pair_other] - t[skinner.pair_root])
+    xi = cga.rigid_log_coordinates(rt @ rot[skinner.pair_other], rel_t)  # (P, 6)
+    local = skinner.rest.T.copy()
+    local[:, skinner.mixed] = cga.apply_exp_coordinates_soa(
+        xi.T @ skinner.pair_weights_t, local[:, skinner.mixed]
+    )
+    d = skinner.dominant
+    return np.einsum("vij,vj->vi", rot[d], local.T) + t[d]
+
+
+@pytest.mark.parametrize("spread", [0.3, np.pi])
+def test_cga_kernels_match_the_cga_closed_forms(spread, rng):
+    from service.skinning import _HALF_TURN, skinner_for
+
+    model = default_hand("right")
+    skinner = skinner_for(model)
+    for _ in range(5):
+        mats = np.tile(np.eye(4), (NUM_JOINTS, 1, 1))
+        rotvec = Rotation.random(NUM_JOINTS, random_state=rng).as_rotvec()
+        mats[:, :3, :3] = Rotation.from_rotvec(rotvec * (spread / np.pi)).as_matrix()
+        mats[:, :3, 3] = rng.normal(scale=0.05, size=(NUM_JOINTS, 3))
+        got = skin(model, mats, "cga")
+        assert_allclose(got, _cga_closed_forms(skinner, mats), rtol=0, atol=1e-12)
+    rel = np.swapaxes(mats[skinner.pair_root, :3, :3], 1, 2) @ mats[skinner.pair_other, :3, :3]
+    angles = Rotation.from_matrix(rel).magnitude()
+    # the wide spread reaches the half-turn branch of the logs, the narrow one does not
+    assert (angles > _HALF_TURN).any() == (spread > 1.0)
