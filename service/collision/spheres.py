@@ -127,7 +127,8 @@ class _RefitPlan:
 
     fanout: tuple[int, ...]  # children per node, per internal level
     width: int  # W, the most distinct vertices in one leaf
-    leaf_table: np.ndarray  # (W * n_leaves,) int64, layout (W, n_leaves), compute order
+    leaf_table: np.ndarray  # (n_leaves * W,) int64, layout (n_leaves, W), compute order
+    leaf_counts: np.ndarray  # (n_leaves,) int64, distinct vertices of each leaf (the first)
     to_storage: np.ndarray  # (N,) int64, compute index of each stored node
 
 
@@ -330,6 +331,7 @@ class SphereTreeRefitter:
         finite = _fit_leaves_kernel(
             _read_only(vertices),
             tree._plan.leaf_table,
+            tree._plan.leaf_counts,
             tree.n_leaves,
             first,
             self._lo,
@@ -368,37 +370,49 @@ def _read_only(array: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def _fit_leaves_kernel(vertices, leaf_table, n, first, lo, hi, c, r):
+def _fit_leaves_kernel(vertices, leaf_table, leaf_counts, n, first, lo, hi, c, r):
     """Leaf boxes, centres and radii of ``n`` leaves into nodes ``first:`` of the
     compute-order buffers (coordinate rows); False if a vertex is not finite.
 
-    ``leaf_table`` is the ``(W, n)`` vertex table of the leaves, flat. The arithmetic
+    ``leaf_table`` is the ``(n, W)`` vertex table of the leaves, flat, of which each
+    leaf's first ``leaf_counts`` entries are its distinct vertices (the rest repeat
+    the first, so they change no box and no radius). The arithmetic
     is the numpy formulation's: centre ``(lo + hi) * 0.5``, squared distances summed
-    ``x, y, z`` in order, the radius the square root of their largest.
+    ``x, y, z`` in order, the radius the square root of their largest. A vertex that
+    is not finite makes ``x - x`` NaN, which the running sum ``bad`` keeps.
     """
     width = leaf_table.shape[0] // n
-    finite = True
+    p = np.empty((width, 3))
+    bad = 0.0
     for leaf in range(n):
         node = first + leaf
-        for a in range(3):
-            low = high = vertices[leaf_table[leaf], a]
-            for w in range(width):
-                x = vertices[leaf_table[w * n + leaf], a]
-                finite &= np.isfinite(x)
-                low = min(low, x)
-                high = max(high, x)
-            lo[a, node] = low
-            hi[a, node] = high
-            c[a, node] = (low + high) * 0.5
+        row = leaf * width
+        count = leaf_counts[leaf]
+        for w in range(count):
+            v = leaf_table[row + w]
+            p[w, 0], p[w, 1], p[w, 2] = vertices[v, 0], vertices[v, 1], vertices[v, 2]
+        lx = hx = p[0, 0]
+        ly = hy = p[0, 1]
+        lz = hz = p[0, 2]
+        for w in range(1, count):
+            x, y, z = p[w, 0], p[w, 1], p[w, 2]
+            lx, hx = min(lx, x), max(hx, x)
+            ly, hy = min(ly, y), max(hy, y)
+            lz, hz = min(lz, z), max(hz, z)
+        cx, cy, cz = (lx + hx) * 0.5, (ly + hy) * 0.5, (lz + hz) * 0.5
         r2 = 0.0
-        for w in range(width):
-            v = leaf_table[w * n + leaf]
-            dx = vertices[v, 0] - c[0, node]
-            dy = vertices[v, 1] - c[1, node]
-            dz = vertices[v, 2] - c[2, node]
-            r2 = max(r2, dx * dx + dy * dy + dz * dz)
+        for w in range(count):
+            dx = p[w, 0] - cx
+            dy = p[w, 1] - cy
+            dz = p[w, 2] - cz
+            d2 = dx * dx + dy * dy + dz * dz
+            bad += d2 - d2
+            r2 = max(r2, d2)
+        lo[0, node], lo[1, node], lo[2, node] = lx, ly, lz
+        hi[0, node], hi[1, node], hi[2, node] = hx, hy, hz
+        c[0, node], c[1, node], c[2, node] = cx, cy, cz
         r[node] = np.sqrt(r2)
-    return finite
+    return bad == 0.0
 
 
 @kernel
@@ -503,11 +517,15 @@ def build_sphere_tree(vertices, faces, *, leaf_size: int = 4, branching: int = 8
     order = compute_order(sizes)
     leaf_table = np.empty_like(table)
     leaf_table[:, order[-1]] = table
+    leaf_table = np.ascontiguousarray(leaf_table.T)
+    # the distinct ids come first (ascending), the padding repeats the first one
+    leaf_counts = 1 + (leaf_table[:, 1:] != leaf_table[:, :1]).sum(axis=1)
     to_storage = np.concatenate([o + level_start[i] for i, o in enumerate(order)])
     plan = _RefitPlan(
         fanout=tuple(sizes[i + 1] // sizes[i] for i in range(len(sizes) - 1)),
         width=int(table.shape[0]),
         leaf_table=_frozen(leaf_table.reshape(-1)),
+        leaf_counts=_frozen(leaf_counts.astype(np.int64)),
         to_storage=_frozen(to_storage),
     )
     topology = SphereTree(
@@ -560,21 +578,38 @@ def refit_sphere_tree(tree: SphereTree, vertices, faces=None) -> SphereTree:
 def rigid_parts(transform, what: str = "`transform_b_to_a`") -> tuple[np.ndarray, np.ndarray]:
     """Rotation ``(3, 3)`` and translation ``(3,)`` of a rigid 4×4 matrix, checked;
     ``what`` names it in the error message."""
-    matrix = np.asarray(transform, dtype=np.float64)
+    matrix = np.ascontiguousarray(transform, dtype=np.float64)
     if matrix.shape != (4, 4):
         raise InvalidInput(f"expected {what} to have shape (4, 4), got {matrix.shape}")
-    if not np.isfinite(matrix).all():
+    finite, error, det = _rigid_error_kernel(matrix)
+    if not finite:
         raise InvalidInput(f"expected {what} to be finite, got NaN or infinity")
-    rotation = matrix[:3, :3]
-    if (
-        np.abs(matrix[3] - [0.0, 0.0, 0.0, 1.0]).max() > _RIGID_ATOL
-        or np.abs(rotation.T @ rotation - np.eye(3)).max() > _RIGID_ATOL
-        or np.linalg.det(rotation) <= 0.0
-    ):
+    if error > _RIGID_ATOL or det <= 0.0:
         raise InvalidInput(
             f"expected {what} to be rigid (rotation and translation, last row [0, 0, 0, 1])"
         )
-    return rotation, matrix[:3, 3]
+    return matrix[:3, :3], matrix[:3, 3]
+
+
+@kernel
+def _rigid_error_kernel(m):
+    """Of a ``(4, 4)`` matrix: whether it is finite, the largest deviation of its last
+    row from ``[0, 0, 0, 1]`` and of ``RᵀR`` from the identity, and ``det R``."""
+    finite = True
+    for i in range(4):
+        for j in range(4):
+            finite &= np.isfinite(m[i, j])
+    error = max(abs(m[3, 0]), abs(m[3, 1]), abs(m[3, 2]), abs(m[3, 3] - 1.0))
+    for i in range(3):
+        for j in range(3):
+            g = m[0, i] * m[0, j] + m[1, i] * m[1, j] + m[2, i] * m[2, j]
+            error = max(error, abs(g - (1.0 if i == j else 0.0)))
+    det = (
+        m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1])
+        - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+        + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0])
+    )
+    return finite, error, det
 
 
 def spheres_overlap(centers_a, radii_a, centers_b, radii_b, margin: float = 0.0) -> np.ndarray:

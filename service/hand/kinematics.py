@@ -100,6 +100,10 @@ _DOF_JOINT[("thumb", "cmc_abduction")] = ("thumb-metacarpal", "abd")
 _DOF_JOINT[("thumb", "mcp_flexion")] = ("thumb-phalanx-proximal", "flex")
 _DOF_JOINT[("thumb", "ip_flexion")] = ("thumb-phalanx-distal", "flex")
 
+#: the axes of :func:`local_rotations`' batch: X for the flexions, then Y for the abductions
+_FLEX_ABD_AXES = np.repeat(np.eye(3)[:2], NUM_JOINTS, axis=0)
+_FLEX_ABD_AXES.flags.writeable = False
+
 # sign of a positive abduction as a rotation about the joint's +Y, right hand
 _ABDUCTION_SIGN = {"thumb": 1.0, "index": 1.0, "middle": 1.0, "ring": -1.0, "pinky": -1.0}
 
@@ -190,9 +194,9 @@ def local_rotations(angles: Mapping[str, object], handedness: str) -> np.ndarray
             flex[j] = a
         else:
             abd[j] = a * _ABDUCTION_SIGN[digit] * hand_sign
-    rx = axis_angle_matrix(np.array([1.0, 0.0, 0.0]), -flex)
-    ry = axis_angle_matrix(np.array([0.0, 1.0, 0.0]), abd)
-    return ry @ rx
+    # both rotations of every joint in one batch: R_x(-flex) (rows :25), R_y(abd) (25:)
+    rxy = axis_angle_matrix(_FLEX_ABD_AXES, np.concatenate([-flex, abd]))
+    return rxy[NUM_JOINTS:] @ rxy[:NUM_JOINTS]
 
 
 def angles_to_poses(

@@ -357,3 +357,54 @@ def test_identity_transform_is_the_default_and_rigid_transforms_are_required():
         overlapping_leaf_pairs(tree, tree, np.eye(3))
     with pytest.raises(InvalidInput, match="margin"):
         overlapping_leaf_pairs(tree, tree, margin=-1.0)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_leaves_and_root_refuses_non_finite_vertices(value):
+    vertices, faces = MESHES["icosphere"]
+    refitter = SphereTreeRefitter(build_sphere_tree(vertices, faces))
+    centers, radii, _, _ = refitter.leaves_and_root(vertices)
+    assert np.isfinite(centers).all() and np.isfinite(radii).all()
+    for vertex in (0, 17, len(vertices) - 1):
+        bad = vertices.copy()
+        bad[vertex, vertex % 3] = value
+        with pytest.raises(InvalidInput, match="finite"):
+            refitter.leaves_and_root(bad)
+
+
+def test_rigid_parts_checks_the_matrix(rng):
+    from scipy.spatial.transform import Rotation
+
+    from service.collision.spheres import _rigid_error_kernel, rigid_parts
+
+    m = np.eye(4)
+    m[:3, :3] = Rotation.random(random_state=rng).as_matrix()
+    m[:3, 3] = rng.normal(size=3)
+    rotation, shift = rigid_parts(m)
+    assert_array_equal(rotation, m[:3, :3])
+    assert_array_equal(shift, m[:3, 3])
+    finite, error, det = _rigid_error_kernel(m)
+    r = m[:3, :3]
+    assert finite
+    assert_allclose(error, np.abs(r.T @ r - np.eye(3)).max(), rtol=0, atol=1e-15)
+    assert_allclose(det, np.linalg.det(r), rtol=0, atol=1e-15)
+    with pytest.raises(InvalidInput, match=r"an object pose to have shape \(4, 4\), got \(3, 4\)"):
+        rigid_parts(m[:3], "an object pose")
+    bad = {
+        "finite": (np.nan, (1, 2)),
+        "finite ": (np.inf, (0, 3)),
+        "rigid": (1e-5, (3, 0)),
+        "rigid ": (1.0 + 1e-5, (1, 1)),
+    }
+    for message, (value, where) in bad.items():
+        broken = m.copy()
+        broken[where] = value
+        with pytest.raises(InvalidInput, match=message.strip()):
+            rigid_parts(broken)
+    mirrored = m.copy()
+    mirrored[:3, 0] *= -1.0  # orthonormal, det -1
+    with pytest.raises(InvalidInput, match="rigid"):
+        rigid_parts(mirrored)
+    nearly = m.copy()
+    nearly[3, 0] = 0.5e-6  # within the tolerance
+    rigid_parts(nearly)
