@@ -24,8 +24,9 @@ the grasp).
 Run: ``.venv/bin/python bench/bench_http.py`` (about 40 s; ``--quick`` for 200 frames
 and a 4 s load phase; ``--engine-workers N`` sets the server's
 ``CGAHAND_ENGINE_WORKERS``, default one per core). The server needs a WebSocket
-implementation for uvicorn (``websockets`` or ``wsproto``); ``httptools``, if
-installed, is uvicorn's faster HTTP parser (else h11).
+implementation for uvicorn (``websockets`` or ``wsproto``); ``httptools`` and
+``uvloop``, runtime dependencies of cgahand, are uvicorn's faster HTTP parser and event
+loop (without them: h11 and asyncio's loop).
 """
 
 from __future__ import annotations
