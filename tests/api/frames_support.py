@@ -19,6 +19,8 @@ __all__ = [
     "assert_same_results",
     "grasp_release_frames",
     "jsonl",
+    "new_session",
+    "without_timing",
 ]
 
 GRASP_ANGLES: dict[str, dict[str, float]] = EXAMPLE_FRAME["hand"]["angles"]
@@ -44,6 +46,19 @@ def grasp_release_frames(steps: int = 10, hold: int = 6, dt_ms: float = 1000 / 9
 def jsonl(frames: list[dict], header: dict | None = None) -> bytes:
     lines = ([json.dumps(header)] if header is not None else []) + [json.dumps(f) for f in frames]
     return ("\n".join(lines) + "\n").encode()
+
+
+def new_session(client, objects: list[dict] | None = None) -> str:
+    """A session on ``objects`` (default: the demo sphere in the grasp); its id."""
+    r = client.post("/v1/sessions", json={"objects": SPHERE if objects is None else objects})
+    assert r.status_code == 201, r.text
+    return r.json()["session_id"]
+
+
+def without_timing(result: dict) -> dict:
+    """A frame result without what differs between identical runs (timings) and the
+    stream's ``type`` tag."""
+    return {k: v for k, v in result.items() if k not in ("timing_ms", "type")}
 
 
 def assert_same_results(a: dict, b: dict, atol: float = 1e-12) -> None:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from api_support import TestClient, assert_problem, make_settings
-from frames_support import SPHERE, angles_frame, grasp_release_frames
+from frames_support import angles_frame, grasp_release_frames, new_session, without_timing
 
 from api.main import create_app
 
@@ -26,16 +26,6 @@ def clients(tmp_path_factory) -> tuple[TestClient, TestClient]:
     pooled = TestClient(create_app(make_settings(data / "pooled", engine_workers=2)))
     with local, pooled:
         yield local, pooled
-
-
-def _session(client) -> str:
-    r = client.post("/v1/sessions", json={"objects": SPHERE})
-    assert r.status_code == 201, r.text
-    return r.json()["session_id"]
-
-
-def _plain(result: dict) -> dict:
-    return {k: v for k, v in result.items() if k not in ("timing_ms", "type")}
 
 
 def _pool(client):
@@ -55,11 +45,12 @@ def test_sessions_in_workers_give_the_same_results_and_summary(clients):
     local, pooled = clients
     assert local.app.state.engines is None and len(_pool(pooled)) == 2
     frames = grasp_release_frames()
-    sids = {c: _session(c) for c in clients}
+    sids = {c: new_session(c) for c in clients}
     results = {}
     for c, sid in sids.items():
         results[c] = [c.post(f"/v1/sessions/{sid}/frames", json=f).json() for f in frames]
-    assert [_plain(r) for r in results[local]] == [_plain(r) for r in results[pooled]]
+    plain = {c: [without_timing(r) for r in rs] for c, rs in results.items()}
+    assert plain[local] == plain[pooled]
     assert {r["hand_state"] for r in results[pooled]} >= {"free", "manipulating"}
     detail = {c: c.get(f"/v1/sessions/{sid}").json() for c, sid in sids.items()}
     assert detail[pooled]["frames"] == len(frames)
@@ -73,7 +64,7 @@ def test_a_stream_to_a_worker_session(clients):
     frames = grasp_release_frames(steps=4, hold=2)
     answers = {}
     for c in clients:
-        sid = _session(c)
+        sid = new_session(c)
         with c.websocket_connect(f"/v1/sessions/{sid}/stream") as ws:
             answers[c] = []
             for f in frames:
@@ -81,14 +72,15 @@ def test_a_stream_to_a_worker_session(clients):
                 answers[c].append(json.loads(ws.receive_text()))
         c.delete(f"/v1/sessions/{sid}")
     assert all(a["type"] == "result" for a in answers[pooled])
-    assert [_plain(a) for a in answers[local]] == [_plain(a) for a in answers[pooled]]
+    plain = {c: [without_timing(a) for a in answers[c]] for c in clients}
+    assert plain[local] == plain[pooled]
 
 
 def test_sessions_spread_over_the_workers_and_free_them(clients):
     _, pooled = clients
     pool = _pool(pooled)
     assert [w.sessions for w in pool._workers] == [0, 0]
-    sids = [_session(pooled) for _ in range(5)]
+    sids = [new_session(pooled) for _ in range(5)]
     assert sorted(w.sessions for w in pool._workers) == [2, 3]
     for sid in sids:
         pooled.delete(f"/v1/sessions/{sid}")
@@ -99,7 +91,7 @@ def test_sessions_spread_over_the_workers_and_free_them(clients):
 
 def test_engine_errors_come_back_as_problems(clients):
     _, pooled = clients
-    sid = _session(pooled)
+    sid = new_session(pooled)
     assert pooled.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 100.0)).is_success
     r = pooled.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 50.0))
     assert_problem(r, 422, contains="back in time")
@@ -116,7 +108,7 @@ def test_engine_errors_come_back_as_problems(clients):
 def test_a_stopped_worker_loses_its_sessions_and_is_started_again(clients):
     _, pooled = clients
     pool = _pool(pooled)
-    sid = _session(pooled)
+    sid = new_session(pooled)
     worker = pooled.app.state.sessions.get(sid).engine._worker
     os.kill(worker.process.pid, signal.SIGKILL)
     worker.process.join(timeout=10)
@@ -126,7 +118,7 @@ def test_a_stopped_worker_loses_its_sessions_and_is_started_again(clients):
         ws.send_text(json.dumps(angles_frame(0.3)))
         assert json.loads(ws.receive_text())["status"] == 404
     pooled.delete(f"/v1/sessions/{sid}")
-    fresh = _session(pooled)  # the stopped worker is replaced
+    fresh = new_session(pooled)  # the stopped worker is replaced
     assert all(w.alive for w in pool._workers)
     assert pooled.post(f"/v1/sessions/{fresh}/frames", json=angles_frame(0.3)).is_success
     pooled.delete(f"/v1/sessions/{fresh}")

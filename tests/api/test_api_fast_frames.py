@@ -8,25 +8,15 @@ import json
 
 import pytest
 from api_support import assert_problem
-from frames_support import SPHERE, angles_frame, grasp_release_frames
+from frames_support import angles_frame, grasp_release_frames, new_session, without_timing
 
 from api.fast_frames import FramePostFastPath
-
-
-def _new_session(client) -> str:
-    r = client.post("/v1/sessions", json={"objects": SPHERE})
-    assert r.status_code == 201, r.text
-    return r.json()["session_id"]
-
-
-def _without_timing(result: dict) -> dict:
-    return {k: v for k, v in result.items() if k not in ("timing_ms", "type")}
 
 
 def test_http_frames_match_the_websocket_route(client):
     """The fast path (HTTP) and the route's own code (WebSocket) give the same results."""
     frames = grasp_release_frames()
-    http_sid, ws_sid = _new_session(client), _new_session(client)
+    http_sid, ws_sid = new_session(client), new_session(client)
     over_http = []
     for frame in frames:
         r = client.post(f"/v1/sessions/{http_sid}/frames", json=frame)
@@ -41,7 +31,7 @@ def test_http_frames_match_the_websocket_route(client):
     assert [r["hand_state"] for r in over_http] == [r["hand_state"] for r in over_ws]
     assert "manipulating" in {r["hand_state"] for r in over_http}
     for a, b in zip(over_http, over_ws, strict=True):
-        assert _without_timing(a) == _without_timing(b)
+        assert without_timing(a) == without_timing(b)
     detail = client.get(f"/v1/sessions/{http_sid}").json()
     assert detail["frames"] == len(frames)
 
@@ -55,7 +45,7 @@ def test_http_frames_match_the_websocket_route(client):
     ],
 )  # fmt: skip
 def test_bad_frames_get_the_applications_problems(client, body, status, contains):
-    sid = _new_session(client)
+    sid = new_session(client)
     r = client.post(
         f"/v1/sessions/{sid}/frames", content=body, headers={"content-type": "application/json"}
     )
@@ -65,7 +55,7 @@ def test_bad_frames_get_the_applications_problems(client, body, status, contains
 
 
 def test_engine_errors_and_unknown_sessions_get_the_applications_problems(client):
-    sid = _new_session(client)
+    sid = new_session(client)
     assert client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2, 100.0)).is_success
     r = client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.3, 50.0))
     assert_problem(r, 422, contains="back in time")
