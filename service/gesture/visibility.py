@@ -42,6 +42,7 @@ DEFAULT_RESOLUTION = 0.002
 
 _DEPTH_STEP = 1e-5  # depth quantum of the z-buffer key, metres
 _LABEL_BITS = 32  # labels must be < this
+_MAX_PIXELS = 1 << 24  # largest ID buffer (16 M pixels: a 8 m × 8 m view at 2 mm)
 _EPS = 1e-9  # barycentric tolerance (pixel centres on a shared edge belong to both)
 
 
@@ -147,6 +148,12 @@ def rasterize_labels(
 
 def _rasterize(rows, corners, labels, orientation, resolution, num_labels, keep_ids):
     """:func:`rasterize_labels` on component rows ``(3, V)`` and corner rows ``(3, F)``."""
+    extent = (np.ptp(rows[0]) / resolution + 2.0) * (np.ptp(rows[1]) / resolution + 2.0)
+    if not extent <= _MAX_PIXELS:
+        raise InvalidInput(
+            f"expected the view to span at most {_MAX_PIXELS} pixels of {resolution} m, "
+            f"got about {extent:.3g}"
+        )
     projected, visible, ids, origin = _id_buffer(
         np.ascontiguousarray(rows, dtype=np.float64),
         np.ascontiguousarray(corners, dtype=np.int64),
@@ -184,7 +191,8 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
     projected = np.zeros(num_labels, np.int64)
     visible = np.zeros(num_labels, np.int64)
     none = (projected, visible, np.full((0, 0), -1, np.int64), np.zeros(2, np.int64))
-    box = np.empty((n_faces, 4))  # u0, v0 (first pixel centre), nu, nv (counts)
+    box = np.empty((n_faces, 2))  # per kept triangle: u0, v0 (its first pixel centre)
+    counts = np.empty((n_faces, 2), np.int64)  # and nu, nv (pixel centres per row, rows)
     kept = np.empty(n_faces, np.int64)
     n_kept = 0
     n_candidates = 0
@@ -211,8 +219,9 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
         nv = np.floor(max(max(va, vb), vc)) - v0 + 1
         if nu > 0 and nv > 0:
             kept[n_kept] = f
+            box[n_kept, 0], box[n_kept, 1] = u0, v0
+            counts[n_kept, 0], counts[n_kept, 1] = int(nu), int(nv)
             n_kept += 1
-            box[f, 0], box[f, 1], box[f, 2], box[f, 3] = u0, v0, nu, nv
             n_candidates += int(nu) * int(nv)
             ou = min(ou, u0)
             ov = min(ov, v0)
@@ -223,9 +232,9 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
     w = int(u_end - ou)
     h = int(v_end - ov)
     n_pix = w * h
-    cand_pix = np.empty(n_candidates, np.int64)
+    cand_pix = np.empty(n_candidates, np.int32)
     cand_depth = np.empty(n_candidates)
-    cand_label = np.empty(n_candidates, np.int64)
+    cand_label = np.empty(n_candidates, np.int32)
     n = 0
     nearest = -np.inf
     for k in range(n_kept):
@@ -237,7 +246,7 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
         inv = 1.0 / (e1u * e2v - e1v * e2u)
         bu, bv = e2v * inv, -e2u * inv
         cu, cv = -e1v * inv, e1u * inv
-        u0, v0 = box[f, 0], box[f, 1]
+        u0, v0 = box[k, 0], box[k, 1]
         du0, dv0 = u0 - ua, v0 - va
         b0 = du0 * bu + dv0 * bv
         c0 = du0 * cu + dv0 * cv
@@ -245,9 +254,9 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
         gb, gc = depth[b] - da, depth[c] - da
         label = labels[f]
         base = (v0 - ov) * w + (u0 - ou)
-        for jj in range(int(box[f, 3])):
+        for jj in range(counts[k, 1]):
             oj = float(jj)
-            for ii in range(int(box[f, 2])):
+            for ii in range(counts[k, 0]):
                 oi = float(ii)
                 lb = b0 + bu * oi + bv * oj
                 lc = c0 + cu * oi + cv * oj
@@ -261,7 +270,7 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
     if n == 0:
         return none
     best = np.full(n_pix, _EMPTY_KEY, np.int64)
-    covered = np.zeros(num_labels * n_pix, np.bool_)
+    covered = np.zeros(num_labels * n_pix, np.uint8)
     for q in range(n):
         pix, label = cand_pix[q], cand_label[q]
         key = int((nearest - cand_depth[q]) * (1.0 / _DEPTH_STEP)) * _LABEL_BITS + label

@@ -133,3 +133,11 @@ def test_hand_frame_bad_input(right_hand):
     ] = 0
     with pytest.raises(InvalidInput, match="MCP"):
         hand_frame(p, "right")
+
+
+def test_a_view_too_large_for_an_id_buffer_is_refused():
+    uvd = np.array([[0.0, 0.0, 0.0], [100.0, 0.0, 0.0], [0.0, 100.0, 0.0]])
+    with pytest.raises(InvalidInput, match="pixels"):
+        rasterize_labels(uvd, np.array([[0, 1, 2]]), np.array([0]), resolution=0.001)
+    ok = rasterize_labels(uvd * 1e-3, np.array([[0, 1, 2]]), np.array([0]), resolution=0.001)
+    assert ok.projected[0] > 0
