@@ -15,13 +15,15 @@ engine part is light), then stops the server. Everything is bounded and loopback
    its own session over a WebSocket paced at ``--rate`` Hz (default 90) for
    ``--seconds`` s (default 10), one frame in flight (a late frame is sent at once,
    never in a burst): frames/s delivered, the share of the demanded rate, and latency
-   median / p99 against the 11 ms frame budget at 90 Hz.
+   median / p99 against the 11 ms frame budget at 90 Hz. Run twice (``--phases``):
+   with the clients' clocks in step, so that every 11 ms all of them send at once (the
+   worst case), and with each clock at a random offset (independent headsets).
 
 Scenes (``--scene``): ``small`` (default; a 12-triangle box, 4 cm cube, in the
 grasp), ``none`` (no object), ``big`` (an icosphere of 20,480 triangles, r 3 cm, in
 the grasp).
 
-Run: ``.venv/bin/python bench/bench_http.py`` (about 40 s; ``--quick`` for 200 frames
+Run: ``.venv/bin/python bench/bench_http.py`` (about a minute; ``--quick`` for 200 frames
 and a 4 s load phase; ``--engine-workers N`` sets the server's
 ``CGAHAND_ENGINE_WORKERS``, default one per core). The server needs a WebSocket
 implementation for uvicorn (``websockets`` or ``wsproto``); ``httptools`` and
@@ -37,6 +39,7 @@ import http.client
 import json
 import multiprocessing as mp
 import os
+import random
 import socket
 import statistics
 import subprocess
@@ -318,7 +321,9 @@ def report_latency(name: str, trips: list[float], engine: list[float], target: f
 # -- 2. load ---------------------------------------------------------------------------
 
 
-def _paced_client(port: int, sid: str, rate: float, seconds: float, start_at: float, out) -> None:
+def _paced_client(
+    port: int, sid: str, rate: float, seconds: float, start_at: float, phase: float, out
+) -> None:
     latencies: list[float] = []
     late = 0
     period = 1.0 / rate
@@ -327,7 +332,7 @@ def _paced_client(port: int, sid: str, rate: float, seconds: float, start_at: fl
     try:
         while time.time() < start_at:
             time.sleep(0.001)
-        t_start = time.perf_counter()
+        t_start = time.perf_counter() + phase * period  # this client's clock
         i = 0
         while True:
             due = t_start + i * period
@@ -349,14 +354,24 @@ def _paced_client(port: int, sid: str, rate: float, seconds: float, start_at: fl
     out.put({"latencies": latencies, "elapsed": elapsed, "late": late})
 
 
-def load(port: int, objects: list[dict], clients: int, rate: float, seconds: float) -> dict:
+def load(
+    port: int, objects: list[dict], clients: int, rate: float, seconds: float, phases: str
+) -> dict:
+    """``phases``: ``aligned`` (every client sends at the same instants: bursts of
+    ``clients`` frames, the worst case) or ``random`` (each client's 90 Hz clock starts
+    at a random point of the period, seeded: independent headsets)."""
     sids = [new_session(port, objects) for _ in range(clients)]
     ctx = mp.get_context("spawn")
     out = ctx.Queue()
     start_at = time.time() + 2.0 + 0.2 * clients  # every client connected first
+    offsets = [0.0] * clients
+    if phases == "random":
+        offsets = [random.Random(k).random() for k in range(clients)]
     procs = [
-        ctx.Process(target=_paced_client, args=(port, sid, rate, seconds, start_at, out))
-        for sid in sids
+        ctx.Process(
+            target=_paced_client, args=(port, sid, rate, seconds, start_at, offsets[k], out)
+        )
+        for k, sid in enumerate(sids)
     ]
     for p in procs:
         p.start()
@@ -368,6 +383,7 @@ def load(port: int, objects: list[dict], clients: int, rate: float, seconds: flo
     fps = len(latencies) / elapsed
     budget = 1000.0 / rate
     row = {
+        "phases": phases,
         "clients": clients,
         "rate_hz": rate,
         "seconds": elapsed,
@@ -380,7 +396,8 @@ def load(port: int, objects: list[dict], clients: int, rate: float, seconds: flo
         "late_frames": sum(r["late"] for r in reports),
     }
     print(
-        f"load: {clients} clients × {rate:g} Hz for {elapsed:.1f} s: {fps:.0f} frames/s "
+        f"load ({phases} phases): {clients} clients × {rate:g} Hz for {elapsed:.1f} s: "
+        f"{fps:.0f} frames/s "
         f"({100 * fps / (clients * rate):.0f} % of {clients * rate:g}), latency median "
         f"{row['latency_median_ms']:.2f} ms, p99 {row['latency_p99_ms']:.2f} ms, "
         f"{100 * row['within_budget']:.1f} % within {budget:.1f} ms"
@@ -396,6 +413,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=10.0)
     parser.add_argument("--scene", choices=["small", "none", "big"], default="small")
     parser.add_argument("--no-load", action="store_true", help="only the latency part")
+    parser.add_argument(
+        "--phases",
+        nargs="+",
+        choices=["aligned", "random"],
+        default=["aligned", "random"],
+        help="the clients' 90 Hz clocks: in step (bursts) and/or at random offsets",
+    )
     parser.add_argument(
         "--engine-workers",
         type=int,
@@ -422,7 +446,10 @@ def main(argv: list[str] | None = None) -> int:
         trips, engine = ws_latency(server.port, sid, args.frames, 50)
         figures["websocket"] = report_latency("WebSocket", trips, engine, 0.6)
         if not args.no_load:
-            figures["load"] = load(server.port, objects, args.clients, args.rate, args.seconds)
+            figures["load"] = [
+                load(server.port, objects, args.clients, args.rate, args.seconds, phases)
+                for phases in args.phases
+            ]
     if args.json:
         Path(args.json).write_text(json.dumps(figures, indent=2) + "\n")
     return 0
