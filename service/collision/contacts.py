@@ -55,15 +55,16 @@ else a greedy descent. Bounds only prune searches, so no result depends on the m
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-from service.collision import _contact_kernels, _distance_kernels
-from service.collision.broadphase import candidate_pairs, near_leaves
+from service.collision import _contact_kernels, _distance_kernels, _object_pass
+from service.collision.broadphase import _object_tables, _ro
 from service.collision.distance import mesh_arrays, surface_tables
 from service.collision.hand import HandCollider
-from service.collision.narrowphase import _intersect_rows
 from service.collision.spheres import rigid_parts
 from service.errors import InvalidInput
 
@@ -190,6 +191,10 @@ class _Depths:
         Per label, the largest depth of its candidate vertices, 0 where none inside.
     deepest : (L,) int64
         The lowest vertex id at that depth, -1 where none inside.
+
+    With ``candidates`` None, only the (empty) distance store: ``depth`` and
+    ``deepest`` are left to the caller
+    (:func:`~service.collision._object_pass.contact_pass` fills the rest).
     """
 
     def __init__(self, hand: HandCollider, obj, local, candidates, memory):
@@ -202,6 +207,8 @@ class _Depths:
         self.signed = np.full(n_v, np.nan)
         self.closest = np.zeros((n_v, 3))
         self.normal = np.zeros((n_v, 3))
+        if candidates is None:  # filled by the caller (contact_pass)
+            return
         self.depth = np.zeros(hand.n_labels)
         self.deepest = np.full(hand.n_labels, -1, dtype=np.int64)
         ids = candidates.nonzero()[0]
@@ -248,32 +255,61 @@ def _label_points(hand, pairs, segments, normals_obj):
 
 
 def _object_frame_contacts(hand, obj, local, pairs, segments, memory, subset):
-    """Contacts of one object as ``(label, point, normal, depth, count)``, object frame,
-    and the :class:`_Depths` computed on the way."""
-    candidates = _near_object(obj, local, 0.0, subset)
-    if not obj.watertight:  # only labels that cut the surface can have a depth
-        cutting = np.zeros(hand.n_labels, dtype=bool)
-        cutting[hand.face_labels[pairs[:, 0]]] = True
-        keep = np.zeros(local.shape[0], dtype=bool)
-        lv = hand.label_vertex
-        keep[lv[cutting[lv[:, 0]], 1]] = True
-        candidates &= keep
-    depths = _Depths(hand, obj, local, candidates, memory)
-    found = []
-    with_pairs = np.zeros(hand.n_labels, dtype=bool)
-    if pairs.shape[0]:
-        labels, counts, points, normals = _label_points(hand, pairs, segments, obj.face_normals)
-        with_pairs[labels] = True
-        for lab, count, point, normal in zip(labels, counts, points, normals, strict=True):
-            found.append((int(lab), point, normal, float(depths.depth[lab]), int(count)))
-    if obj.watertight:
-        for lab in ((depths.depth > 0) & ~with_pairs).nonzero()[0]:
-            v = depths.deepest[lab]
-            found.append(
-                (int(lab), depths.closest[v], depths.normal[v], float(depths.depth[lab]), 0)
-            )
-    found.sort(key=lambda item: item[0])
+    """Contacts of one object as ``(labels, points, normals, depths, counts)`` arrays,
+    one row per touching label (ascending), object frame, and the :class:`_Depths`
+    computed on the way (:func:`~service.collision._object_pass.contact_pass`)."""
+    arrays = _object_arrays(obj)
+    depths = _Depths(hand, obj, local, None, memory)
+    found = _object_pass.contact_pass(
+        *depths.mesh, depths.local, np.ascontiguousarray(subset, dtype=np.int64),
+        *arrays.box, arrays.watertight, hand.face_labels, hand.label_vertex,
+        hand.label_start, *memory, _MEMORY_REACH, np.ascontiguousarray(pairs, dtype=np.int64),
+        np.ascontiguousarray(segments, dtype=np.float64), arrays.face_normals,
+        depths.signed, depths.closest, depths.normal,
+    )  # fmt: skip
     return found, depths
+
+
+class _ObjectArrays(NamedTuple):
+    """Per object, the arguments of the compiled passes (:func:`_object_arrays`)."""
+
+    #: box ``lo``, ``hi``, root centre and squared root radius (the depth candidates)
+    box: tuple
+    #: box ``lo``, ``hi``, root centre and root radius, broad phase
+    broad: tuple
+    tree: tuple  # :func:`~service.collision.broadphase._object_tables`
+    triangles: tuple
+    #: corners (3, 3, F), normals (3, F) and offsets (F,) of the narrow phase
+    narrow: tuple
+    face_normals: np.ndarray  # (F, 3)
+    watertight: bool
+
+
+_OBJECT_ARRAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _object_arrays(obj) -> _ObjectArrays:
+    """The kernels' arguments of an object, converted once (cached per object)."""
+    arrays = _OBJECT_ARRAYS.get(obj)
+    if arrays is None:
+        tables = surface_tables(obj)
+        tree_arrays, triangle_arrays = _object_tables(obj)
+        lo, hi = (_ro(b) for b in obj.bounds)
+        center = _ro(obj.tree.centers[0])
+        radius = obj.tree.radii[0]
+        reach = radius + 0.0
+        arrays = _OBJECT_ARRAYS[obj] = _ObjectArrays(
+            box=(_ro(lo - 0.0), _ro(hi + 0.0), center, float(reach * reach)),
+            broad=(lo, hi, center, float(radius)),
+            tree=tree_arrays,
+            triangles=triangle_arrays,
+            narrow=tuple(
+                _ro(a) for a in (tables.triangle_rows, tables.normal_columns, obj.face_offsets)
+            ),
+            face_normals=_ro(obj.face_normals),
+            watertight=bool(obj.watertight),
+        )
+    return arrays
 
 
 def _near_object(obj, local: np.ndarray, margin: float, subset: np.ndarray) -> np.ndarray:
@@ -384,69 +420,64 @@ def collide(
         timings[name] += now - t_last
         t_last = now
 
+    leaves = hand_points = None  # the passes' forms, made when an object is near
+    finger_segments = hand._finger_segments
+    no_pairs, no_segments = np.zeros((0, 2), dtype=np.int64), np.zeros((0, 2, 3))
     for item in objects:
         try:
             obj, pose = item
         except (TypeError, ValueError):
             raise InvalidInput("expected `objects` to hold (ObjectModel, pose) pairs") from None
         rotation, shift = rigid_parts(pose, "an object pose")
-        all_pairs.append(np.zeros((0, 2), dtype=np.int64))
-        all_segments.append(np.zeros((0, 2, 3)))
-        gap = rotation @ obj.tree.centers[0] + shift - root_center
+        all_pairs.append(no_pairs)
+        all_segments.append(no_segments)
+        root = rotation @ obj.tree.centers[0] + shift
+        gap = root - root_center
         if np.sqrt(gap @ gap) > root_radius + obj.tree.radii[0] + margin:
             lap("broad")
             continue  # roots apart: nothing within the margin
-        local = (vertices - shift) @ rotation
+        if leaves is None:  # one type per argument of a pass: one compiled version each
+            leaves = (np.ascontiguousarray(leaf_centers), leaf_radii)
+            hand_points = _ro(vertices)
+        arrays = _object_arrays(obj)
+        local = _object_pass.offset_rows(hand_points, _ro(shift)) @ rotation
         # subset: the only vertices that can be within the margin of the object
-        _, touching_leaves, subset = near_leaves(
-            hand, (leaf_centers, leaf_radii), obj, rotation, shift, margin
-        )
-        candidates, corners = candidate_pairs(hand, touching_leaves, obj, local)
+        subset, candidates, corners = _object_pass.broad_pass(
+            *leaves, root, arrays.broad[3], margin, hand._leaf_vertices_compute,
+            hand.n_vertices, hand._leaf_triangles_compute, hand._face_rows, local,
+            *arrays.broad[:3], *arrays.tree, *arrays.triangles,
+        )  # fmt: skip
         lap("broad")
-        pairs = np.zeros((0, 2), dtype=np.int64)
-        segments = np.zeros((0, 2, 3))
+        pairs, segments = no_pairs, no_segments
         if candidates.shape[0]:
-            tables = surface_tables(obj)
-            result = _intersect_rows(
-                corners,
-                tables.triangle_rows,
-                candidates[:, 1],
-                tables.normal_columns,
-                obj.face_offsets,
-            )
-            pairs, segments = candidates[result.hit], result.segment[result.hit]
-            order = np.lexsort((pairs[:, 1], pairs[:, 0]))
-            pairs, segments = pairs[order], segments[order]
+            pairs, segments = _object_pass.narrow_pass(candidates, corners, *arrays.narrow)
             lap("narrow")
         memory = hand._nearest_memory(obj, seen.count(obj))
         seen.append(obj)
         found, depths = _object_frame_contacts(hand, obj, local, pairs, segments, memory, subset)
         lap("depth")
+        labels, points, normals, depth, counts = found
         touching = np.zeros(hand.n_labels, dtype=bool)
-        touching[[item[0] for item in found]] = True
+        touching[labels] = True
         close = _near_segments(hand, obj, local, touching, margin, depths, subset)
-        for lab, point, normal, depth, count in found:
-            finger, segment = hand.finger_segment(lab)
+        for k, lab in enumerate(labels.tolist()):
             contacts.append(
                 Contact(
                     obj.id,
                     lab,
-                    finger,
-                    segment,
-                    rotation @ point + shift,
-                    rotation @ normal,
-                    depth,
-                    count,
+                    *finger_segments[lab],
+                    rotation @ points[k] + shift,
+                    rotation @ normals[k],
+                    float(depth[k]),
+                    int(counts[k]),
                 )
             )
         for lab, dist, hand_point, obj_point in close:
-            finger, segment = hand.finger_segment(lab)
             near.append(
                 NearSegment(
                     obj.id,
                     lab,
-                    finger,
-                    segment,
+                    *finger_segments[lab],
                     dist,
                     rotation @ hand_point + shift,
                     rotation @ obj_point + shift,

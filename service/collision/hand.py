@@ -111,6 +111,8 @@ class HandCollider:
         self._leaf_triangles_compute = self.leaf_triangles[order]
         self._leaf_vertices_compute = np.ascontiguousarray(tree.leaf_vertices[:, order])
         self._memory: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        #: :meth:`finger_segment` of each label
+        self._finger_segments = tuple(self.finger_segment(lab) for lab in range(n_labels))
 
     @classmethod
     def from_model(cls, model, **kwargs) -> HandCollider:

@@ -10,6 +10,7 @@ from numpy.testing import assert_array_equal
 
 from service.collision import (
     HandCollider,
+    _object_pass,
     ball_leaf_pairs,
     broadphase,
     build_sphere_tree,
@@ -195,7 +196,7 @@ def test_refit_refuses_a_non_finite_vertex_anywhere_in_a_leaf():
 def test_kernels_compile_once_whatever_the_input_arrays():
     """Wrappers hand the kernels contiguous read-only float64 / int64 arrays, so lists,
     float32, read-only and strided inputs share one compiled version of each kernel
-    called from Python."""
+    called from Python (``collide``'s per-object passes included)."""
     mesh = trimesh.creation.icosphere(subdivisions=2)
     tree = build_sphere_tree(mesh.vertices, mesh.faces)
     frozen = np.zeros((5, 3))
@@ -203,8 +204,15 @@ def test_kernels_compile_once_whatever_the_input_arrays():
     for centers in (frozen, np.zeros((5, 3), np.float32), np.zeros((3, 5)).T, [[0.0] * 3] * 5):
         ball_leaf_pairs(tree, centers, np.full(5, 0.5), centers, np.zeros(5))
     hand, vertices = _hand()
+    frozen = vertices.copy()
+    frozen.flags.writeable = False
     for obj, pose, _ in _placements()[:4]:
-        collide(hand, vertices, [(obj, pose)])
+        for points, matrix in ((vertices, pose), (frozen, np.asfortranarray(pose))):
+            collide(hand, points, [(obj, matrix)])
+            rot, shift = matrix[:3, :3], matrix[:3, 3]
+            leaves = hand._refitter.leaves_and_root(points)[:2]
+            _, touching, _ = near_leaves(hand, leaves, obj, rot, shift, 0.005)
+            candidate_pairs(hand, touching, obj, (points - shift) @ rot)
     entry = (
         broadphase._ball_leaf_kernel,
         broadphase._near_leaves_kernel,
@@ -212,6 +220,10 @@ def test_kernels_compile_once_whatever_the_input_arrays():
         broadphase._candidates_kernel,
         spheres._fit_leaves_kernel,
         spheres._fit_parents_kernel,
+        _object_pass.offset_rows,
+        _object_pass.broad_pass,
+        _object_pass.narrow_pass,
+        _object_pass.contact_pass,
     )
     for compiled in entry:
         assert len(compiled.signatures) == 1, compiled
