@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import weakref
 from dataclasses import dataclass, field
 
@@ -65,7 +66,8 @@ def tracked_bone_lengths(poses: JointPoses | np.ndarray) -> np.ndarray:
     if m.shape != (NUM_JOINTS, 4, 4):
         raise InvalidInput(f"expected poses of shape (25, 4, 4), got {m.shape}")
     p = m[:, :3, 3]
-    out = np.linalg.norm(p - p[_PARENT_ROWS], axis=1)
+    d = p - p[_PARENT_ROWS]
+    out = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1)
     out[_ROOTS] = 0.0
     return out
 
@@ -109,10 +111,12 @@ def fit_scale(model: HandModel, poses: JointPoses | np.ndarray) -> FitResult:
     tracked = tracked_bone_lengths(poses)
     ref, usable = _model_bones(model)
     use = np.isfinite(tracked) & usable
-    if not np.any(use):
+    if not use.any():
         raise InvalidInput("cannot fit a scale: no bone is present in both hand and model")
-    s = _ls(tracked[use], ref[use])
-    resid = float(np.sqrt(np.mean((tracked[use] - s * ref[use]) ** 2)))
+    t, r = tracked[use], ref[use]
+    s = _ls(t, r)
+    e = t - s * r
+    resid = math.sqrt(float(np.add.reduce(e * e)) / e.shape[0])  # the RMS, as np.mean
     # the per-digit fits at once: Σ tracked·model and Σ model² over each digit's bones
     ru = np.where(use, ref, 0.0)[_CHAIN_JOINTS]
     tu = np.where(use, tracked, 0.0)[_CHAIN_JOINTS]

@@ -19,6 +19,7 @@ import numpy as np
 from service.errors import InvalidInput
 from service.hand.joints import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PALM
 from service.hand.transforms import matrix_to_quaternion, pose_matrix, quaternion_to_matrix
+from service.jit import kernel
 
 __all__ = [
     "JointPoses",
@@ -226,6 +227,80 @@ def _set_pose_matrices(out: np.ndarray, rows, position: np.ndarray, q: np.ndarra
     out[rows] = m
 
 
+@kernel
+def _plain_pose_matrices(values, rows, tol, out):
+    """``out[rows[i]]`` from ``values[i] = (x, y, z, qx, qy, qz, qw)``: the checks of
+    :func:`_read_pose` and the matrices of :func:`_set_pose_matrices`, bit for bit.
+
+    ``values`` is (n, 7) float64, ``rows`` (n,) int64, ``out`` (J, 4, 4) float64.
+    Returns -1, or the first ``i`` that is not finite or whose quaternion's norm is 0
+    or off by more than ``tol`` (nothing is written from it on).
+    """
+    q = np.empty(4)
+    ab = np.empty(16)
+    for i in range(values.shape[0]):
+        for c in range(7):
+            if not values[i, c] - values[i, c] == 0.0:  # NaN or infinity
+                return i
+        q0, q1, q2, q3 = values[i, 3], values[i, 4], values[i, 5], values[i, 6]
+        norm = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        if norm == 0.0 or abs(norm - 1.0) > tol:
+            return i
+        q0, q1, q2, q3 = q0 / norm, q1 / norm, q2 / norm, q3 / norm
+        norm = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        q[0], q[1], q[2], q[3] = q0 / norm, q1 / norm, q2 / norm, q3 / norm
+        for a in range(4):
+            for b in range(4):
+                ab[4 * a + b] = q[a] * q[b]
+        m = out[rows[i]]
+        for e in range(9):
+            m[e // 3, e % 3] = _QC[e] + _QK[e] * (ab[_QA[e]] + _QSIGN[e] * ab[_QB[e]])
+        m[0, 3], m[1, 3], m[2, 3] = values[i, 0], values[i, 1], values[i, 2]
+        m[3, 0], m[3, 1], m[3, 2], m[3, 3] = 0.0, 0.0, 0.0, 1.0
+    return -1
+
+
+_PLAIN = frozenset((float, int))
+_ROWS = {**JOINT_INDEX, PALM: NUM_JOINTS}
+
+
+def _plain_joint_poses(joints: Mapping) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(matrices, radii)`` (26 rows, the palm last) when every joint is a plain JSON
+    ``{"position", "orientation"[, "radius"]}`` that :func:`_read_pose` accepts; None
+    when any is not (a matrix, another type, a value it rejects), for the per-joint path
+    to convert or reject. The same numbers as that path, bit for bit."""
+    flat: list = []
+    rows = []
+    radii = np.full(NUM_JOINTS + 1, np.nan)
+    for name, value in joints.items():
+        if type(value) is not dict or "matrix" in value:
+            return None
+        p = value.get("position")
+        q = value.get("orientation")
+        if type(p) is not list or type(q) is not list or len(p) != 3 or len(q) != 4:
+            return None
+        flat += p
+        flat += q
+        i = _ROWS[name]
+        rows.append(i)
+        r = value.get("radius")
+        if r is not None:
+            if (type(r) is not float and type(r) is not int) or not 0.0 <= r < math.inf:
+                return None
+            radii[i] = r
+    if not _PLAIN.issuperset(map(type, flat)):  # bools, strings, ... are rejected there
+        return None
+    try:
+        values = np.array(flat, dtype=np.float64).reshape(len(rows), 7)
+    except (OverflowError, ValueError):
+        return None
+    matrices = np.full((NUM_JOINTS + 1, 4, 4), np.nan)
+    rows = np.array(rows, dtype=np.int64)
+    if _plain_pose_matrices(values, rows, QUATERNION_NORM_TOL, matrices) >= 0:
+        return None
+    return matrices, radii
+
+
 def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True) -> JointPoses:
     """Validate a client's joint poses and stack them in WebXR joint order.
 
@@ -264,6 +339,22 @@ def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True
             raise InvalidInput(f"joint {missing[0]!r} is missing")
         raise InvalidInput(f"{len(missing)} joints are missing: {', '.join(missing)}")
     # slot NUM_JOINTS holds the optional palm
+    plain = _plain_joint_poses(joints) if type(joints) is dict else None
+    if plain is not None:
+        matrices, radii = plain
+    else:
+        matrices, radii = _joint_poses(joints)
+    palm = matrices[NUM_JOINTS] if PALM in joints else None
+    return JointPoses(
+        matrices=matrices[:NUM_JOINTS],
+        radii=radii[:NUM_JOINTS],
+        has_palm=palm is not None,
+        palm=palm,
+    )
+
+
+def _joint_poses(joints: Mapping) -> tuple[np.ndarray, np.ndarray]:
+    """``(matrices, radii)`` (26 rows, the palm last), one joint at a time."""
     matrices = np.full((NUM_JOINTS + 1, 4, 4), np.nan)
     radii = np.full(NUM_JOINTS + 1, np.nan)
     rows, positions, quaternions = [], [], []
@@ -284,10 +375,4 @@ def parse_joint_poses(joints: Mapping[str, Mapping], *, require_all: bool = True
             np.array(positions).reshape(n, 3),
             np.array(quaternions).reshape(n, 4),
         )
-    palm = matrices[NUM_JOINTS] if PALM in joints else None
-    return JointPoses(
-        matrices=matrices[:NUM_JOINTS],
-        radii=radii[:NUM_JOINTS],
-        has_palm=palm is not None,
-        palm=palm,
-    )
+    return matrices, radii

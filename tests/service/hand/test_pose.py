@@ -3,6 +3,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from service.errors import InvalidInput
+from service.hand import pose as pose_module
 from service.hand.joints import JOINT_NAMES
 from service.hand.pose import (
     matrix_to_quaternion,
@@ -136,3 +137,69 @@ def test_unknown_joint_names():
         parse_joint_poses(joints)
     with pytest.raises(InvalidInput, match="object"):
         parse_joint_poses([1, 2])
+
+
+def _plain_inputs(rng):
+    """Plain JSON joints: unit and slightly off-unit quaternions, ints, radii, a palm."""
+    joints = _joints(rng, palm=True)
+    for i, value in enumerate(joints.values()):
+        value["orientation"] = [c * (1 + rng.uniform(-9e-3, 9e-3)) for c in value["orientation"]]
+        if i % 3 == 0:
+            value["radius"] = float(rng.uniform(0, 0.02))
+    joints["wrist"]["orientation"] = [0, 0, 0, 1]
+    joints["thumb-tip"]["radius"] = 0
+    return joints
+
+
+def test_plain_joints_take_the_batched_path_bit_for_bit():
+    """The batched conversion of plain JSON joints gives the per-joint path's numbers."""
+    rng = np.random.default_rng(21)
+    for _ in range(30):
+        joints = _plain_inputs(rng)
+        plain = pose_module._plain_joint_poses(joints)
+        assert plain is not None
+        want = pose_module._joint_poses(joints)
+        np.testing.assert_array_equal(plain[0], want[0])
+        np.testing.assert_array_equal(plain[1], want[1])
+        got = parse_joint_poses(joints)
+        np.testing.assert_array_equal(got.matrices, want[0][:25])
+        assert got.has_palm
+        np.testing.assert_array_equal(got.palm, want[0][25])
+    partial = {n: joints[n] for n in JOINT_NAMES[:7]}
+    np.testing.assert_array_equal(
+        pose_module._plain_joint_poses(partial)[0], pose_module._joint_poses(partial)[0]
+    )
+
+
+@pytest.mark.parametrize("n", [1, 25, 26])
+def test_pose_kernel_is_the_array_formulation(n):
+    rng = np.random.default_rng(n)
+    q = _random_quaternions(rng, n) * rng.uniform(0.995, 1.005, size=(n, 1))
+    p = rng.normal(scale=0.1, size=(n, 3))
+    rows = rng.permutation(26)[:n]
+    got = np.full((26, 4, 4), np.nan)
+    assert pose_module._plain_pose_matrices(np.hstack([p, q]), rows, 1e-2, got) == -1
+    norm = np.sqrt(((q[:, 0] * q[:, 0] + q[:, 1] * q[:, 1]) + q[:, 2] * q[:, 2]) + q[:, 3] ** 2)
+    unit = q / norm[:, None]  # as _read_pose normalises
+    want = np.full((26, 4, 4), np.nan)
+    pose_module._set_pose_matrices(want, rows, p, unit)
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"matrix": [1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0]},
+        {"position": (0.0, 0.0, 0.0), "orientation": [0.0, 0.0, 0.0, 1.0]},
+        {"position": [0.0, True, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]},
+        {"position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0, 1.5]},
+        {"position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0], "radius": -1.0},
+        {"position": [0.0, 0.0, float("nan")], "orientation": [0.0, 0.0, 0.0, 1.0]},
+    ],
+)
+def test_other_joints_go_one_by_one(change):
+    """Anything but plain lists of numbers (and values the checks reject) is left to the
+    per-joint path, which converts or names the problem."""
+    joints = _joints(np.random.default_rng(5))
+    joints["index-finger-tip"] = change
+    assert pose_module._plain_joint_poses(joints) is None
