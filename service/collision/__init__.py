@@ -37,9 +37,11 @@ from service.collision.spheres import (
     SphereTree,
     SphereTreeRefitter,
     build_sphere_tree,
+    refit_sphere_tree,
+)
+from service.collision.tree_pairs import (
     candidate_triangle_pairs,
     overlapping_leaf_pairs,
-    refit_sphere_tree,
     spheres_overlap,
 )
 

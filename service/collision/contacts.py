@@ -65,7 +65,7 @@ from service.collision import _contact_kernels, _distance_kernels, _object_pass
 from service.collision.broadphase import _object_tables, _ro
 from service.collision.distance import mesh_arrays, surface_tables
 from service.collision.hand import HandCollider
-from service.collision.spheres import rigid_parts
+from service.collision.tree_pairs import rigid_parts
 from service.errors import InvalidInput
 
 __all__ = ["DEFAULT_MARGIN", "CollisionResult", "Contact", "NearSegment", "collide"]

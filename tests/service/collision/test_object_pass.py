@@ -21,7 +21,7 @@ from service.collision.contacts import (
     _object_arrays,
 )
 from service.collision.narrowphase import _intersect_rows
-from service.collision.spheres import rigid_parts
+from service.collision.tree_pairs import rigid_parts
 from service.hand.builtin import default_hand
 from service.objects import from_mesh, from_primitive
 

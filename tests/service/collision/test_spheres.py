@@ -375,7 +375,7 @@ def test_leaves_and_root_refuses_non_finite_vertices(value):
 def test_rigid_parts_checks_the_matrix(rng):
     from scipy.spatial.transform import Rotation
 
-    from service.collision.spheres import _rigid_error_kernel, rigid_parts
+    from service.collision.tree_pairs import _rigid_error_kernel, rigid_parts
 
     m = np.eye(4)
     m[:3, :3] = Rotation.random(random_state=rng).as_matrix()
