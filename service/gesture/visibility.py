@@ -182,6 +182,11 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
     and keep the covered ones with their depth; (3) reduce per pixel to the smallest
     ``depth_rank * 32 + label`` (rank 0 = nearest) and count, per label, covered and
     winning pixels. Returns ``(projected, visible, ids (H, W), origin (2,))``.
+
+    Passes (2) and (3) have no data-dependent branches (a candidate is always written
+    and kept by advancing the count; minima and counts are arithmetic): which pixel
+    centres fall inside changes from frame to frame, so branches on it would be
+    mispredicted about as often as not.
     """
     pu = uvd[0] * scale - 0.5
     pv = uvd[1] * scale - 0.5
@@ -254,19 +259,22 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
         gb, gc = depth[b] - da, depth[c] - da
         label = labels[f]
         base = (v0 - ov) * w + (u0 - ou)
+        first = int(base)
         for jj in range(counts[k, 1]):
             oj = float(jj)
+            row = first + jj * w
             for ii in range(counts[k, 0]):
                 oi = float(ii)
                 lb = b0 + bu * oi + bv * oj
                 lc = c0 + cu * oi + cv * oj
-                if lb >= -_EPS and lc >= -_EPS and lb + lc <= 1.0 + _EPS:
-                    d = da + lb * gb + lc * gc
-                    nearest = max(nearest, d)
-                    cand_pix[n] = int(base + oj * w + oi)
-                    cand_depth[n] = d
-                    cand_label[n] = label
-                    n += 1
+                # written every time, kept by advancing ``n`` (no branch to mispredict)
+                inside = (lb >= -_EPS) & (lc >= -_EPS) & (lb + lc <= 1.0 + _EPS)
+                d = da + lb * gb + lc * gc
+                cand_pix[n] = row + ii
+                cand_depth[n] = d
+                cand_label[n] = label
+                n += inside
+                nearest = max(nearest, d if inside else -np.inf)
     if n == 0:
         return none
     best = np.full(n_pix, _EMPTY_KEY, np.int64)
@@ -274,12 +282,10 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
     for q in range(n):
         pix, label = cand_pix[q], cand_label[q]
         key = int((nearest - cand_depth[q]) * (1.0 / _DEPTH_STEP)) * _LABEL_BITS + label
-        if key < best[pix]:
-            best[pix] = key
+        best[pix] = min(best[pix], key)
         cell = label * n_pix + pix
-        if not covered[cell]:
-            covered[cell] = True
-            projected[label] += 1
+        projected[label] += 1 - covered[cell]
+        covered[cell] = 1
     ids = np.full(n_pix, -1, np.int64)
     for q in range(n_pix):
         if best[q] != _EMPTY_KEY:
