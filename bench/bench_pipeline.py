@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python bench/bench_pipeline.py [--frames N]``. The hand (pinch pose)
 holds an icosphere (subdivisions 5) placed as in scenario 9(b), its thumb, index and
 middle pads a few millimetres into it; every frame moves the whole hand and the object by a
-small rigid motion so that nothing can be reused between frames. Prints per-stage
+small rigid motion, and each joint by its own tracking noise, so that nothing can be
+reused between frames (not even branch patterns the CPU learns). Prints per-stage
 medians and p99 over the frames (the budget is a 3 ms total median), and the same
 for the paper's cuboid (12 triangles) as the anchor of the object-size cost.
 """
@@ -31,14 +32,21 @@ STAGES = ("pose", "skinning", "collision", "gesture", "rules", "state", "total")
 
 
 def frames(preset: str, n: int, rng: np.random.Generator) -> list[tuple[dict, np.ndarray]]:
-    """Tracked-joint frames: the preset pose under a small random rigid motion each."""
+    """Tracked-joint frames: the preset pose under a small random rigid motion each, and
+    every joint with its own tracking noise (0.3 mm, 0.3°), so that the hand's shape,
+    not only its place, changes from frame to frame."""
     base = angles_to_poses(HAND, load_preset(preset)["angles"])
     out = []
     for _ in range(n):
         g = np.eye(4)
         g[:3, :3] = Rotation.from_rotvec(rng.normal(scale=0.002, size=3)).as_matrix()
         g[:3, 3] = rng.normal(scale=0.0002, size=3)
-        poses = g @ base
+        noise = np.tile(np.eye(4), (len(JOINT_NAMES), 1, 1))
+        noise[:, :3, :3] = Rotation.from_rotvec(
+            rng.normal(scale=np.radians(0.3), size=(len(JOINT_NAMES), 3))
+        ).as_matrix()
+        noise[:, :3, 3] = rng.normal(scale=0.0003, size=(len(JOINT_NAMES), 3))
+        poses = g @ base @ noise
         hand = {
             "handedness": "right",
             "joints": {n: pose_dict(poses[j]) for j, n in enumerate(JOINT_NAMES)},
