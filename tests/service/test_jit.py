@@ -11,3 +11,15 @@ def test_warm_up_compiles_the_frame_kernels():
     assert seconds > 0.0
     assert _id_buffer.signatures  # compiled for the engine's argument types
     assert warm_up() < 1.0  # the second time nothing is left to compile
+
+
+def test_warm_up_needs_nothing_outside_the_installed_packages(monkeypatch, tmp_path):
+    """An installed wheel (the container image) has no examples/ folder."""
+    import service.hand.kinematics as kinematics
+
+    monkeypatch.setattr(kinematics, "PRESETS_DIR", tmp_path)
+    kinematics._read_preset.cache_clear()
+    try:
+        assert warm_up() > 0.0
+    finally:
+        kinematics._read_preset.cache_clear()
