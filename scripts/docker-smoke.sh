@@ -11,7 +11,8 @@
 #    OCI images cannot carry a HEALTHCHECK).
 # 3. Run the image (podman; if podman cannot start containers here, buildah run
 #    --isolation chroot), as its non-root user, on a loopback port, and check /healthz,
-#    the user id, an object upload and, when the server has /v1/validate, one frame.
+#    the user id, an object upload and, when the server has /v1/validate, one frame,
+#    stateless and in a session.
 #
 # Environment: IMAGE (default localhost/cgahand:smoke), BASE_IMAGE (skip the pull /
 # debootstrap), STORAGE_DRIVER (vfs), DEBIAN_MIRROR, SMOKE_PORT, PIP_INDEX_URL and
@@ -179,6 +180,13 @@ case "$(http GET "$BASE_URL/openapi.json")" in
         if [ -n "$frame" ]; then
             result=$(http POST "$BASE_URL/v1/validate" "$frame")
             case "$result" in "200 "*) log "validated frame ok" ;; *) die "/v1/validate: $result" ;; esac
+            # the same frame in a session (its engine in an engine worker process)
+            objects=$(printf '%s' "$frame" | python3 -c 'import json, sys; print(json.dumps({"objects": json.load(sys.stdin)["objects"]}))')
+            created=$(http POST "$BASE_URL/v1/sessions" "$objects")
+            case "$created" in "201 "*) ;; *) die "/v1/sessions: $created" ;; esac
+            sid=$(printf '%s' "${created#201 }" | python3 -c 'import json, sys; print(json.load(sys.stdin)["session_id"])')
+            result=$(http POST "$BASE_URL/v1/sessions/$sid/frames" "$frame")
+            case "$result" in "200 "*) log "session frame ok" ;; *) die "session frame: $result" ;; esac
         else
             log "no scripts/smoke_frame.py to build a frame; frame check skipped"
         fi
