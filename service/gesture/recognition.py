@@ -240,7 +240,7 @@ def segment_fractions(
         # a front face's outward normal points to the viewer: counter-clockwise in the
         # (u, v) image when the view's rows are right-handed; the anatomical axes' own
         # handedness and the mesh winding enter ``sign``
-        r0, r1, r2 = rot
+        r0, r1, r2 = rot.tolist()
         det = (r0[1] * r1[2] - r0[2] * r1[1]) * r2[0] + (r0[2] * r1[0] - r0[0] * r1[2]) * r2[1]
         det += (r0[0] * r1[1] - r0[1] * r1[0]) * r2[2]
         orientation = 1 if det * sign > 0 else -1

@@ -72,9 +72,8 @@ class LabelCoverage:
     @property
     def fraction(self) -> np.ndarray:
         """(L,) float64: ``visible / projected``, 0 where nothing projects."""
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = self.visible / self.projected
-        return np.where(self.projected > 0, out, 0.0)
+        out = np.zeros(self.projected.shape)
+        return np.divide(self.visible, self.projected, out=out, where=self.projected > 0)
 
 
 _WINDING: weakref.WeakKeyDictionary[HandModel, float] = weakref.WeakKeyDictionary()
@@ -148,13 +147,7 @@ def rasterize_labels(
 
 def _rasterize(rows, corners, labels, orientation, resolution, num_labels, keep_ids):
     """:func:`rasterize_labels` on component rows ``(3, V)`` and corner rows ``(3, F)``."""
-    extent = (np.ptp(rows[0]) / resolution + 2.0) * (np.ptp(rows[1]) / resolution + 2.0)
-    if not extent <= _MAX_PIXELS:
-        raise InvalidInput(
-            f"expected the view to span at most {_MAX_PIXELS} pixels of {resolution} m, "
-            f"got about {extent:.3g}"
-        )
-    projected, visible, ids, origin = _id_buffer(
+    projected, visible, ids, origin, extent = _id_buffer(
         np.ascontiguousarray(rows, dtype=np.float64),
         np.ascontiguousarray(corners, dtype=np.int64),
         np.ascontiguousarray(labels, dtype=np.int64),
@@ -162,6 +155,11 @@ def _rasterize(rows, corners, labels, orientation, resolution, num_labels, keep_
         int(orientation),
         int(num_labels),
     )
+    if extent > _MAX_PIXELS:
+        raise InvalidInput(
+            f"expected the view to span at most {_MAX_PIXELS} pixels of {resolution} m, "
+            f"got about {extent:.3g}"
+        )
     if not keep_ids:
         ids = np.full((0, 0), -1)
     return LabelCoverage(projected, visible, ids, origin)
@@ -181,7 +179,8 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
     offsets from the box corner, inside when both are >= -eps and sum to <= 1 + eps)
     and keep the covered ones with their depth; (3) reduce per pixel to the smallest
     ``depth_rank * 32 + label`` (rank 0 = nearest) and count, per label, covered and
-    winning pixels. Returns ``(projected, visible, ids (H, W), origin (2,))``.
+    winning pixels. Returns ``(projected, visible, ids (H, W), origin (2,), extent)``;
+    a view of more than ``_MAX_PIXELS`` pixels (``extent``) is not drawn.
 
     Passes (2) and (3) have no data-dependent branches (a candidate is always written
     and kept by advancing the count; minima and counts are arithmetic): which pixel
@@ -195,7 +194,13 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
     n_faces = i0.shape[0]
     projected = np.zeros(num_labels, np.int64)
     visible = np.zeros(num_labels, np.int64)
-    none = (projected, visible, np.full((0, 0), -1, np.int64), np.zeros(2, np.int64))
+    # the image's size in pixels bounds every triangle's box: refuse a huge one first
+    extent = 0.0
+    if pu.shape[0]:
+        extent = (pu.max() - pu.min() + 2.0) * (pv.max() - pv.min() + 2.0)
+    none = (projected, visible, np.full((0, 0), -1, np.int64), np.zeros(2, np.int64), extent)
+    if not extent <= _MAX_PIXELS:
+        return none
     box = np.empty((n_faces, 2))  # per kept triangle: u0, v0 (its first pixel centre)
     counts = np.empty((n_faces, 2), np.int64)  # and nu, nv (pixel centres per row, rows)
     kept = np.empty(n_faces, np.int64)
@@ -294,4 +299,4 @@ def _id_buffer(uvd, corners, labels, scale, orientation, num_labels):
             ids[q] = top
     origin = np.empty(2, np.int64)
     origin[0], origin[1] = int(ou), int(ov)
-    return projected, visible, ids.reshape(h, w), origin
+    return projected, visible, ids.reshape(h, w), origin, extent
