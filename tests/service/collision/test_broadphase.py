@@ -194,25 +194,24 @@ def test_refit_refuses_a_non_finite_vertex_anywhere_in_a_leaf():
 
 
 def test_kernels_compile_once_whatever_the_input_arrays():
-    """Wrappers hand the kernels contiguous read-only float64 / int64 arrays, so lists,
-    float32, read-only and strided inputs share one compiled version of each kernel
-    called from Python (``collide``'s per-object passes included)."""
+    """Wrappers hand the kernels contiguous float64 / int64 arrays of fixed flags, so
+    lists, float32, read-only and strided inputs (and Fortran-ordered poses) reuse the
+    versions the first call compiled (``collide``'s per-object passes included)."""
     mesh = trimesh.creation.icosphere(subdivisions=2)
     tree = build_sphere_tree(mesh.vertices, mesh.faces)
-    frozen = np.zeros((5, 3))
-    frozen.flags.writeable = False
-    for centers in (frozen, np.zeros((5, 3), np.float32), np.zeros((3, 5)).T, [[0.0] * 3] * 5):
-        ball_leaf_pairs(tree, centers, np.full(5, 0.5), centers, np.zeros(5))
     hand, vertices = _hand()
-    frozen = vertices.copy()
-    frozen.flags.writeable = False
-    for obj, pose, _ in _placements()[:4]:
-        for points, matrix in ((vertices, pose), (frozen, np.asfortranarray(pose))):
+    placements = _placements()[:4]
+
+    def run(centers, points, fortran):
+        ball_leaf_pairs(tree, centers, np.full(5, 0.5), centers, np.zeros(5))
+        for obj, pose, _ in placements:
+            matrix = np.asfortranarray(pose) if fortran else pose
             collide(hand, points, [(obj, matrix)])
             rot, shift = matrix[:3, :3], matrix[:3, 3]
             leaves = hand._refitter.leaves_and_root(points)[:2]
             _, touching, _ = near_leaves(hand, leaves, obj, rot, shift, 0.005)
             candidate_pairs(hand, touching, obj, (points - shift) @ rot)
+
     entry = (
         broadphase._ball_leaf_kernel,
         broadphase._near_leaves_kernel,
@@ -225,5 +224,15 @@ def test_kernels_compile_once_whatever_the_input_arrays():
         _object_pass.narrow_pass,
         _object_pass.contact_pass,
     )
-    for compiled in entry:
-        assert len(compiled.signatures) == 1, compiled
+    run(np.zeros((5, 3)), vertices, False)
+    compiled = {k: set(k.signatures) for k in entry}
+    frozen_centers = np.zeros((5, 3))
+    frozen_centers.flags.writeable = False
+    frozen = vertices.copy()
+    frozen.flags.writeable = False
+    run(frozen_centers, frozen, True)
+    run(np.zeros((5, 3), np.float32), vertices.astype(np.float32), False)
+    run(np.zeros((3, 5)).T, np.asfortranarray(vertices), True)
+    run([[0.0] * 3] * 5, vertices.tolist(), False)
+    for kernel_ in entry:
+        assert set(kernel_.signatures) == compiled[kernel_], kernel_
