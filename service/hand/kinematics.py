@@ -52,7 +52,8 @@ import numpy as np
 from service.errors import InvalidInput
 from service.hand.joints import FINGERS, JOINT_INDEX, NUM_JOINTS, PARENTS, WRIST
 from service.hand.model import HandModel
-from service.hand.transforms import axis_angle_matrix, invert_rigid, is_rigid
+from service.hand.transforms import invert_rigid, is_rigid
+from service.jit import kernel
 
 __all__ = [
     "ANGLE_LIMITS",
@@ -100,9 +101,8 @@ _DOF_JOINT[("thumb", "cmc_abduction")] = ("thumb-metacarpal", "abd")
 _DOF_JOINT[("thumb", "mcp_flexion")] = ("thumb-phalanx-proximal", "flex")
 _DOF_JOINT[("thumb", "ip_flexion")] = ("thumb-phalanx-distal", "flex")
 
-#: the axes of :func:`local_rotations`' batch: X for the flexions, then Y for the abductions
-_FLEX_ABD_AXES = np.repeat(np.eye(3)[:2], NUM_JOINTS, axis=0)
-_FLEX_ABD_AXES.flags.writeable = False
+_PARENTS = np.array(PARENTS, dtype=np.int64)
+_PARENTS.flags.writeable = False
 
 # sign of a positive abduction as a rotation about the joint's +Y, right hand
 _ABDUCTION_SIGN = {"thumb": 1.0, "index": 1.0, "middle": 1.0, "ring": -1.0, "pinky": -1.0}
@@ -183,6 +183,15 @@ def local_rotations(angles: Mapping[str, object], handedness: str) -> np.ndarray
         flexion ``R_x(-flex)`` then abduction ``R_y(±abd)``, composed as
         ``R_y(abd) @ R_x(-flex)`` (abduct the flexed finger).
     """
+    flex, abd = _flexion_abduction(angles, handedness)
+    out = np.empty((NUM_JOINTS, 3, 3))
+    for j in range(NUM_JOINTS):
+        _joint_rotation(flex[j], abd[j], out[j])
+    return out
+
+
+def _flexion_abduction(angles: Mapping[str, object], handedness: str):
+    """Per joint, its flexion and (signed) abduction in radians, ``(25,)`` each."""
     full = validate_angles(angles)
     hand_sign = 1.0 if handedness == "right" else -1.0
     flex = np.zeros(NUM_JOINTS)
@@ -194,9 +203,44 @@ def local_rotations(angles: Mapping[str, object], handedness: str) -> np.ndarray
             flex[j] = a
         else:
             abd[j] = a * _ABDUCTION_SIGN[digit] * hand_sign
-    # both rotations of every joint in one batch: R_x(-flex) (rows :25), R_y(abd) (25:)
-    rxy = axis_angle_matrix(_FLEX_ABD_AXES, np.concatenate([-flex, abd]))
-    return rxy[NUM_JOINTS:] @ rxy[:NUM_JOINTS]
+    return flex, abd
+
+
+@kernel
+def _joint_rotation(flex, abd, out):
+    """``R_y(abd) @ R_x(-flex)`` into ``out`` (3, 3) (right-hand rule, radians)."""
+    cx, sx = np.cos(flex), -np.sin(flex)  # R_x(-flex)
+    cy, sy = np.cos(abd), np.sin(abd)
+    out[0, 0], out[0, 1], out[0, 2] = cy, sy * sx, sy * cx
+    out[1, 0], out[1, 1], out[1, 2] = 0.0, cx, -sx
+    out[2, 0], out[2, 1], out[2, 2] = -sy, cy * sx, cy * cx
+
+
+@kernel
+def _forward_kernel(offsets, parents, flex, abd, wrist, poses):
+    """``poses[j] = poses[parent] · offsets[j] · L_j`` down the chains (parents first),
+    the wrist's parent being ``wrist``; ``L_j`` from :func:`_joint_rotation`."""
+    rotation = np.empty((3, 3))
+    step = np.empty((4, 4))
+    for j in range(offsets.shape[0]):
+        _joint_rotation(flex[j], abd[j], rotation)
+        for r in range(4):
+            for c in range(3):
+                step[r, c] = (
+                    offsets[j, r, 0] * rotation[0, c]
+                    + offsets[j, r, 1] * rotation[1, c]
+                    + offsets[j, r, 2] * rotation[2, c]
+                )
+            step[r, 3] = offsets[j, r, 3]
+        base = wrist if parents[j] < 0 else poses[parents[j]]
+        for r in range(4):
+            for c in range(4):
+                poses[j, r, c] = (
+                    base[r, 0] * step[0, c]
+                    + base[r, 1] * step[1, c]
+                    + base[r, 2] * step[2, c]
+                    + base[r, 3] * step[3, c]
+                )
 
 
 def angles_to_poses(
@@ -232,13 +276,11 @@ def angles_to_poses(
             raise InvalidInput(f"expected `wrist` to be a 4x4 matrix, got shape {wrist.shape}")
         if not bool(is_rigid(wrist, atol=1e-4)):
             raise InvalidInput("expected `wrist` to be a rigid transform (orthonormal, det +1)")
-    # each joint's pose from its parent's: (bind_parent⁻¹ · bind_j) · L_j, all at once
-    step = _bone_offsets(model).copy()
-    step[:, :3, :3] = step[:, :3, :3] @ local_rotations(angles, model.handedness)
+    flex, abd = _flexion_abduction(angles, model.handedness)
     poses = np.empty((NUM_JOINTS, 4, 4))
-    for j in range(NUM_JOINTS):  # parents precede children in WebXR order
-        p = PARENTS[j]
-        poses[j] = (wrist if p < 0 else poses[p]) @ step[j]
+    _forward_kernel(
+        _bone_offsets(model), _PARENTS, flex, abd, np.ascontiguousarray(wrist), poses
+    )  # parents precede children in WebXR order
     return poses
 
 

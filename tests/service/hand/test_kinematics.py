@@ -162,3 +162,21 @@ def test_pinch_presets_bring_thumb_and_index_together(right_hand):
 
     assert gap("pinch") < 0.02
     assert 0.03 < gap("pinch-sphere") < 0.05  # a 3 cm sphere plus two pads
+
+
+def test_local_rotations_are_abduction_after_flexion_as_scipy_composes_them():
+    from scipy.spatial.transform import Rotation
+
+    from service.hand.kinematics import local_rotations
+
+    angles = {"index": {"mcp_flexion": 40, "mcp_abduction": 12}, "thumb": {"cmc_abduction": 30}}
+    for side, sign in (("right", 1.0), ("left", -1.0)):
+        rot = local_rotations(angles, side)
+        expected = Rotation.from_rotvec([0, sign * np.radians(12), 0]) * Rotation.from_rotvec(
+            [-np.radians(40), 0, 0]
+        )
+        index_mcp = JOINT_INDEX["index-finger-phalanx-proximal"]
+        assert_allclose(rot[index_mcp], expected.as_matrix(), atol=1e-15)
+        thumb = Rotation.from_rotvec([0, sign * np.radians(30), 0]).as_matrix()
+        assert_allclose(rot[JOINT_INDEX["thumb-metacarpal"]], thumb, atol=1e-15)
+        assert_allclose(rot[JOINT_INDEX["wrist"]], np.eye(3), atol=0)
