@@ -1,7 +1,22 @@
-"""Independent oracles for the collision tests: SAT, brute force, python-fcl, winding numbers."""
+"""Independent oracles for the collision tests: SAT, brute force, python-fcl, winding
+numbers; and the small objects the kernel tests share."""
 
 import fcl
 import numpy as np
+import trimesh
+
+from service.objects import from_mesh, from_primitive
+
+
+def small_objects(sphere_radius: float, box_extents: list[float]) -> dict:
+    """A closed sphere, a closed box and an open box (no bottom), object models."""
+    box = trimesh.creation.box(extents=[0.06, 0.05, 0.04])
+    keep = box.face_normals[:, 2] > -0.5  # open at the bottom
+    return {
+        "sphere": from_primitive({"type": "sphere", "radius": sphere_radius, "subdivisions": 3}),
+        "box": from_primitive({"type": "box", "extents": box_extents}),
+        "open": from_mesh(box.vertices, box.faces[keep], name="open"),
+    }
 
 _NEXT = [1, 2, 0]
 

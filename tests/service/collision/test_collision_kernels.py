@@ -10,7 +10,7 @@ import functools
 
 import numpy as np
 import pytest
-import trimesh
+from collision_oracles import small_objects
 from numpy.testing import assert_array_equal
 
 from service.collision import (
@@ -25,17 +25,10 @@ from service.collision.contacts import _Depths, _label_points, _near_object
 from service.collision.distance import greedy_upper_bounds
 from service.errors import InvalidInput
 from service.hand.builtin import default_hand
-from service.objects import from_mesh, from_primitive
 
 
 def _objects():
-    box = trimesh.creation.box(extents=[0.06, 0.05, 0.04])
-    keep = box.face_normals[:, 2] > -0.5  # open at the bottom
-    return {
-        "sphere": from_primitive({"type": "sphere", "radius": 0.04, "subdivisions": 3}),
-        "box": from_primitive({"type": "box", "extents": [0.08, 0.05, 0.03]}),
-        "open": from_mesh(box.vertices, box.faces[keep], name="open"),
-    }
+    return small_objects(0.04, [0.08, 0.05, 0.03])
 
 
 def _brute_nearest(obj, points):

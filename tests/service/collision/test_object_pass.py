@@ -8,6 +8,7 @@ one by one on the same frame.
 import numpy as np
 import pytest
 import trimesh
+from collision_oracles import small_objects
 from numpy.testing import assert_array_equal
 
 from service.collision import HandCollider, surface_tables
@@ -23,17 +24,10 @@ from service.collision.contacts import (
 from service.collision.narrowphase import _intersect_rows
 from service.collision.tree_pairs import rigid_parts
 from service.hand.builtin import default_hand
-from service.objects import from_mesh, from_primitive
 
 
 def _objects():
-    box = trimesh.creation.box(extents=[0.06, 0.05, 0.04])
-    keep = box.face_normals[:, 2] > -0.5  # open at the bottom
-    return {
-        "sphere": from_primitive({"type": "sphere", "radius": 0.03, "subdivisions": 3}),
-        "box": from_primitive({"type": "box", "extents": [0.04, 0.04, 0.04]}),
-        "open": from_mesh(box.vertices, box.faces[keep], name="open"),
-    }
+    return small_objects(0.03, [0.04, 0.04, 0.04])
 
 
 def _frames(obj, n=6, seed=3):
