@@ -163,3 +163,24 @@ def test_everything_else_reaches_the_application_with_its_body(
     status, answer = _call(app, method, path, body, chunks=2, content_type=content_type)
     assert (status, answer) == (299, b"app")
     assert inner.calls == [(path, body)]
+
+
+def test_an_oversized_frame_is_a_413_and_the_session_goes_on(client_factory):
+    client = client_factory(max_body_bytes=4096)
+    sid = new_session(client)
+    big = json.dumps({**angles_frame(0.5), "pad": "x" * 5000}).encode()
+    r = client.post(
+        f"/v1/sessions/{sid}/frames", content=big, headers={"content-type": "application/json"}
+    )
+    assert_problem(r, 413, contains="CGAHAND_MAX_BODY_BYTES")
+
+    def chunks():  # no Content-Length: counted as it streams
+        yield big[:3000]
+        yield big[3000:]
+
+    r = client.post(
+        f"/v1/sessions/{sid}/frames", content=chunks(), headers={"content-type": "application/json"}
+    )
+    assert_problem(r, 413)
+    ok = client.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.5))
+    assert ok.status_code == 200 and ok.json()["frame"] == 0
