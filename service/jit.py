@@ -41,16 +41,14 @@ def warm_up() -> float:
     import numpy as np
 
     from service.hand import default_hand
+    from service.hand.kinematics import DEMO_GRASP
     from service.objects import from_primitive
     from service.pipeline import PlacedObject, validate_frame
 
     t0 = time.perf_counter()
     sphere = from_primitive({"type": "sphere", "radius": 0.03}, object_id="warm-up")
     pose = np.eye(4)
-    pose[:3, 3] = (-0.04, -0.08, -0.08)  # where this grasp closes around it
-    finger = {"mcp_flexion": 45, "pip_flexion": 55, "dip_flexion": 30}
-    angles = {d: finger for d in ("index", "middle", "ring", "pinky")}
-    angles["thumb"] = {"cmc_flexion": 25, "cmc_abduction": 35, "mcp_flexion": 15, "ip_flexion": 10}
-    hand = {"handedness": "right", "angles": angles}
+    pose[:3, 3] = (-0.04, -0.08, -0.08)  # where the grasp closes around it
+    hand = {"handedness": "right", "angles": DEMO_GRASP}
     validate_frame(default_hand("right"), hand, [PlacedObject(sphere, pose)])
     return time.perf_counter() - t0

@@ -12,11 +12,13 @@ JSON as is): result objects may gain members, so they allow additional propertie
 
 from __future__ import annotations
 
+import copy
 from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_validator
 
 from api.schemas.common import Matrix4, Quaternion, StrictModel, Vec3
+from service.hand.kinematics import DEMO_GRASP
 
 __all__ = [
     "EXAMPLE_FRAME",
@@ -155,20 +157,13 @@ class ThresholdsIn(StrictModel):
 
 # -- examples (checked by the tests: they are accepted and the first one is valid) -------
 
-_GRASP_ANGLES = {
-    "index": {"mcp_flexion": 45, "pip_flexion": 55, "dip_flexion": 30},
-    "middle": {"mcp_flexion": 45, "pip_flexion": 55, "dip_flexion": 30},
-    "ring": {"mcp_flexion": 45, "pip_flexion": 55, "dip_flexion": 30},
-    "pinky": {"mcp_flexion": 45, "pip_flexion": 55, "dip_flexion": 30},
-    "thumb": {"cmc_flexion": 25, "cmc_abduction": 35, "mcp_flexion": 15, "ip_flexion": 10},
-}
-#: A power grasp on the built-in right hand (fixed here, independent of the presets in
-#: examples/poses, so that the documented example keeps validating).
+#: The documented example frame: the built-in right hand in the package's power grasp
+#: (independent of the presets in examples/poses, so that it keeps validating).
 EXAMPLE_FRAME: dict[str, Any] = {
     "timestamp_ms": 0.0,
     "hand": {
         "handedness": "right",
-        "angles": _GRASP_ANGLES,
+        "angles": copy.deepcopy(DEMO_GRASP),
         "wrist": {"position": [0.0, 0.0, 0.0], "orientation": [0.0, 0.0, 0.0, 1.0]},
     },
 }

@@ -57,6 +57,7 @@ from service.jit import kernel
 
 __all__ = [
     "ANGLE_LIMITS",
+    "DEMO_GRASP",
     "DOFS",
     "PRESETS_DIR",
     "angles_to_poses",
@@ -108,6 +109,17 @@ _PARENTS.flags.writeable = False
 _ABDUCTION_SIGN = {"thumb": 1.0, "index": 1.0, "middle": 1.0, "ring": -1.0, "pinky": -1.0}
 
 PRESETS_DIR: Path = Path(__file__).resolve().parents[2] / "examples" / "poses"
+
+#: A power grasp of the built-in right hand, degrees: with the wrist at its bind pose
+#: (the origin) it closes around a 30 mm sphere at ``(-0.04, -0.08, -0.08)``, the demo
+#: sphere of the API's examples. Part of the package, unlike ``examples/poses``.
+DEMO_GRASP: dict[str, dict[str, float]] = {
+    **{
+        f: {"mcp_flexion": 45, "pip_flexion": 55, "dip_flexion": 30}
+        for f in ("index", "middle", "ring", "pinky")
+    },
+    "thumb": {"cmc_flexion": 25, "cmc_abduction": 35, "mcp_flexion": 15, "ip_flexion": 10},
+}
 
 
 def validate_angles(angles: Mapping[str, object]) -> dict[str, dict[str, float]]:
