@@ -89,7 +89,7 @@ class SessionEntry:
         """Run one frame through the engine session, under the session's lock: the
         result's JSON, with ``extra`` keys added."""
         with self.lock:
-            if isinstance(self.engine, RemoteSession):  # in an engine worker
+            if self.remote:
                 data = self.engine.process_json(frame, extra)
             else:
                 data = result_json(self.engine, frame, extra)
@@ -113,7 +113,7 @@ class SessionEntry:
 
     def close(self) -> None:
         """Free the engine (a worker's session); the entry is out of the store."""
-        if isinstance(self.engine, RemoteSession):
+        if self.remote:
             self.engine.close()
 
     def summary(self) -> dict:
