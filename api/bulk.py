@@ -13,7 +13,8 @@ engine workers' frames come first):
     :class:`~service.objects.ObjectModel` (cleaned, its sphere tree built; it prepares
     its collision structures again as it is unpickled here);
 ``hand_file``
-    a glTF/GLB hand upload to its :class:`~service.hand.HandModel`;
+    a glTF/GLB hand upload to its :class:`~service.prepared.PreparedHand` (imported
+    and prepared here, so that the API process only stores it);
 ``replay_parse``, ``replay_run``, ``replay_drop``
     a replay: the recording parsed and kept in the worker (its settings come back, so
     that the API resolves the hand and the objects), then run there, the results sent
@@ -52,9 +53,10 @@ from api.workers import (
     serve,
 )
 from service.errors import InvalidInput, NotFound
-from service.hand import HandModel, load_gltf
+from service.hand import load_gltf
 from service.objects import ObjectModel, from_file, from_mesh, from_primitive
 from service.pipeline import PlacedObject, Session
+from service.prepared import PreparedHand, prepare_hand
 
 __all__ = ["BULK_TIMEOUT_S", "BulkHandler", "BulkPool", "LocalBulk", "bulk_main"]
 
@@ -107,7 +109,7 @@ class BulkHandler:
             )  # fmt: skip
         if op == "hand_file":
             data, handedness, name, hand_id = args
-            return load_gltf(data, handedness, name=name, id=hand_id)
+            return prepare_hand(load_gltf(data, handedness, name=name, id=hand_id))
         if op == "replay_parse":
             return self._parse(*args)
         if op == "replay_run":
@@ -133,7 +135,7 @@ class BulkHandler:
     def _run(
         self,
         job: str,
-        model: HandModel,
+        hand: PreparedHand,
         objects: list[PlacedObject],
         method: str,
         thresholds,
@@ -144,7 +146,7 @@ class BulkHandler:
         recording = self.jobs.pop(job, None)
         if recording is None:
             raise InvalidInput("the parsed recording is gone (the worker restarted); send it again")
-        session = Session(model, objects, method, thresholds)
+        session = Session(hand, objects, method, thresholds)
         batch: list[bytes] = []
         size, sent = 0, time.monotonic()
         for i, frame in enumerate(recording.frames):

@@ -9,14 +9,14 @@ sent to it over a pipe and answered with the result's JSON, which the API sends 
 it is. Frames of different workers run in parallel; the API process only parses,
 routes and relays.
 
-What crosses the pipe: hand and object models once per worker (pickled; a worker keeps
-a model while one of its sessions uses it), the session's settings at creation, then
-per frame the validated frame as a plain dict one way and the result as JSON bytes the
-other. A model is ready when it arrives: an object prepares its collision structures
-as it is unpickled (:class:`service.objects.ObjectModel`), a hand's arrays are
-read-only again (:class:`service.hand.HandModel`) and the worker builds its collider
-(:func:`service.prepared.prepare_hand`), so a session's first frame builds and compiles
-nothing. Engine errors (``InvalidInput``, ``NotFound``) come back as themselves;
+What crosses the pipe: the catalogs' prepared hands and objects once per worker
+(pickled; a worker keeps one while one of its sessions uses it), the session's settings
+at creation, then per frame the validated frame as a plain dict one way and the
+result as JSON bytes the other. What arrives is ready: a
+:class:`service.prepared.PreparedHand` carries its tables (its arrays read-only
+again), an object prepares its collision structures as it is unpickled
+(:class:`service.objects.ObjectModel`), so a session's first frame builds and
+compiles nothing. Engine errors (``InvalidInput``, ``NotFound``) come back as themselves;
 anything else is logged by the worker and raised here as a ``RuntimeError``.
 
 Faults:
@@ -59,9 +59,7 @@ from api.workers import (
     serve,
 )
 from service.errors import InvalidInput, NotFound
-from service.hand import HandModel
 from service.pipeline import PlacedObject, Session
-from service.prepared import prepare_hand
 
 __all__ = [
     "EngineHandler",
@@ -135,10 +133,8 @@ class EngineHandler:
             return result_json(engine, frame, extra), engine.frames
         if op == "model":
             key, blob = args
-            model = pickle.loads(blob)  # an ObjectModel is prepared as it is unpickled
-            if isinstance(model, HandModel):  # prepared once, for every session of it
-                model = prepare_hand(model)
-            self.models[key] = model
+            # a PreparedHand, or an ObjectModel (prepared as it is unpickled)
+            self.models[key] = pickle.loads(blob)
             return None
         if op == "create":
             sid, hand_key, placed, method, thresholds = args

@@ -192,7 +192,7 @@ def _run_local(
             placements=header.objects,
         )
         placed = [*scene.objects, *(place_object(o) for o in inline)]
-        session = Session(scene.model, placed, scene.skinning, scene.thresholds)
+        session = Session(scene.hand, placed, scene.skinning, scene.thresholds)
         results = []
         for i, frame in enumerate(frames):
             try:

@@ -1,9 +1,11 @@
 """From validated request settings to engine inputs, and engine results to JSON bytes.
 
-Shared by ``/v1/validate``, ``/v1/sessions`` (HTTP and WebSocket) and ``/v1/replay``:
-:func:`resolve_scene` looks the hand model and the objects up in the catalogs (404
-naming the id), builds :class:`service.thresholds.Thresholds` and places the objects;
-:func:`json_bytes` writes a result (the engine's dicts) without a pydantic round trip.
+Shared by ``/v1/validate``, ``/v1/sessions`` (HTTP and WebSocket), ``/v1/replay`` and
+the local ``cgahand replay``: :func:`resolve_scene` looks the hand and the objects up
+in the catalogs (404 naming the id), builds :class:`service.thresholds.Thresholds` and
+places the objects. The hand is the catalog's :class:`service.prepared.PreparedHand`
+and each object the catalog's prepared :class:`service.objects.ObjectModel`: the
+engine runs on them as they are, preparing nothing.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from api.stores import HandCatalog, ObjectCatalog
 from service.errors import InvalidInput
 from service.hand import HandModel
 from service.pipeline import PlacedObject, parse_object_pose
+from service.prepared import PreparedHand
 from service.results import pose_dict
 from service.thresholds import Thresholds
 
@@ -29,10 +32,14 @@ __all__ = ["Scene", "get_sessions", "resolve_scene"]
 class Scene:
     """What a validation, a session or a replay runs with."""
 
-    model: HandModel
+    hand: PreparedHand
     objects: list[PlacedObject]
     skinning: str
     thresholds: Thresholds
+
+    @property
+    def model(self) -> HandModel:
+        return self.hand.model
 
     def objects_out(self) -> list[dict]:
         return [{"object_id": o.id, "pose": pose_dict(o.pose)} for o in self.objects]
@@ -48,17 +55,16 @@ def resolve_scene(
     thresholds: ThresholdsIn | None,
     placements: list[ObjectPlacement],
 ) -> Scene:
-    """The hand model (``model``, else the built-in of ``handedness``, else right).
+    """The prepared hand (``model``, else the built-in of ``handedness``, else right).
 
     Raises NotFound for an unknown hand or object id, InvalidInput for a model of the
     other handedness, an object listed twice or a pose that is not rigid.
     """
     if model is not None:
-        hand = hands.model(model)
-        if handedness is not None and hand.handedness != handedness:
-            raise InvalidInput(
-                f"the hand is {handedness!r} but model '{model}' is a {hand.handedness} hand"
-            )
+        hand = hands.hand(model)
+        side = hand.model.handedness
+        if handedness is not None and side != handedness:
+            raise InvalidInput(f"the hand is {handedness!r} but model '{model}' is a {side} hand")
     else:
         hand = hands.default(handedness or "right")
     placed, seen = [], set()
@@ -73,9 +79,6 @@ def resolve_scene(
         placed.append(PlacedObject(objects.model(p.object_id), pose))
     limits = Thresholds.from_mapping(thresholds.overrides() if thresholds else None)
     return Scene(hand, placed, skinning, limits)
-
-
-# -- JSON out --------------------------------------------------------------------------
 
 
 # -- the session store on app.state ----------------------------------------------------

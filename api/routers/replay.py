@@ -117,7 +117,7 @@ async def _run(job, job_id: str, scene, include_frames: bool, spool) -> dict:
     """Run the parsed recording in its worker, its results written to ``spool`` as
     they come (comma-separated); the summary."""
     parts = job.stream(
-        "replay_run", job_id, scene.model, scene.objects, scene.skinning, scene.thresholds,
+        "replay_run", job_id, scene.hand, scene.objects, scene.skinning, scene.thresholds,
         include_frames, timeout_s=BULK_TIMEOUT_S,
     )  # fmt: skip
     first, summary = True, {}

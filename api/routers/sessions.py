@@ -109,9 +109,9 @@ def create_session(
         placements=body.objects,
     )
     if engines is None:
-        engine = Session(scene.model, scene.objects, scene.skinning, scene.thresholds)
+        engine = Session(scene.hand, scene.objects, scene.skinning, scene.thresholds)
     else:
-        engine = engines.session(scene.model, scene.objects, scene.skinning, scene.thresholds)
+        engine = engines.session(scene.hand, scene.objects, scene.skinning, scene.thresholds)
     try:
         entry = store.create(
             engine,

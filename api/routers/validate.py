@@ -50,7 +50,7 @@ def validate(
         placements=body.objects,
     )
     result = validate_frame(
-        scene.model,
+        scene.hand,
         body.hand.model_dump(exclude_none=True),
         scene.objects,
         scene.skinning,

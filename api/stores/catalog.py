@@ -1,17 +1,20 @@
 """In-memory catalogs of objects and hands over the SQLite store.
 
-A catalog holds every usable model, preprocessed, in memory: built-ins (the demo
+A catalog holds every usable model, prepared, in memory: built-ins (the demo
 objects, the built-in hands) made at start, uploads persisted first and cached only
 once their transaction committed. :meth:`load` rebuilds the uploads from the store
 (objects through :func:`service.objects.from_mesh`, which rebuilds the sphere tree
-and the collision structures; hands through the glTF importer). An object in the
-catalog is prepared (:attr:`service.objects.ObjectModel.collision`), whether it was
-uploaded or loaded: no frame builds anything for it. A stored row that no longer
-loads is skipped and reported in :attr:`load_errors` rather than keeping the service
-from starting.
+and the collision structures; hands through the glTF importer). Whether uploaded or
+loaded, an object in the catalog is prepared (:attr:`service.objects.ObjectModel.collision`)
+and a hand is held as its :class:`service.prepared.PreparedHand` (built once, about
+6 ms): no frame, validation or session builds anything for either, and deleting an
+upload drops the catalog's only reference to it (it is freed once the sessions using
+it are gone). A stored row that no longer loads is skipped and reported in
+:attr:`load_errors` rather than keeping the service from starting.
 
 ``app.state.objects`` and ``app.state.hands`` are the two catalogs; engine code asks
-them for models (``objects.model(id)``, ``hands.model(id)``, ``hands.default(side)``).
+them for what it runs with (``objects.model(id)``, ``hands.hand(id)``,
+``hands.default(side)``).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from api.stores.sqlite import SqliteStore, StoredHand, StoredObject, StoreError,
 from service.errors import Conflict, InvalidInput, NotFound
 from service.hand import HandModel, default_hand, load_gltf
 from service.objects import CleaningReport, ObjectModel, from_mesh, from_primitive
+from service.prepared import PreparedHand, prepare_hand
 
 __all__ = ["DEMO_OBJECTS", "HandCatalog", "HandEntry", "ObjectCatalog", "ObjectEntry"]
 
@@ -58,12 +62,16 @@ class ObjectEntry:
 
 @dataclass(frozen=True)
 class HandEntry:
-    """A hand model with what the API reports beside it."""
+    """A prepared hand with what the API reports beside it."""
 
-    model: HandModel
+    hand: PreparedHand
     builtin: bool
     created_at: str
     source: str  # "builtin" or "upload:glb" / "upload:gltf"
+
+    @property
+    def model(self) -> HandModel:
+        return self.hand.model
 
 
 _CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")
@@ -221,29 +229,29 @@ class HandCatalog(_Catalog):
         super().__init__(store)
         self._builtin_ids: dict[str, str] = {}
 
-    def model(self, hand_id: str) -> HandModel:
-        """The :class:`HandModel` with ``hand_id`` (NotFound otherwise)."""
-        return self.get(hand_id).model
+    def hand(self, hand_id: str) -> PreparedHand:
+        """The prepared hand with ``hand_id`` (NotFound otherwise)."""
+        return self.get(hand_id).hand
 
-    def default(self, handedness: str) -> HandModel:
-        """The built-in hand of that handedness."""
-        return self.model(self._builtin_ids[handedness])
+    def default(self, handedness: str) -> PreparedHand:
+        """The built-in hand of that handedness, prepared."""
+        return self.hand(self._builtin_ids[handedness])
 
     def load(self) -> None:
-        """Build the built-in hands and re-import every stored upload."""
+        """Build and prepare the built-in hands, re-import and prepare every stored upload."""
         started = now_iso()
         for side in ("left", "right"):
-            model = default_hand(side)
-            self._builtin_ids[side] = model.id
-            self._put(model.id, HandEntry(model, True, started, "builtin"))
+            hand = prepare_hand(default_hand(side))
+            self._builtin_ids[side] = hand.model.id
+            self._put(hand.model.id, HandEntry(hand, True, started, "builtin"))
         errors = []
         for stored in self.store.iter_hands():
             try:
                 model = load_gltf(stored.data, stored.handedness, name=stored.name, id=stored.id)
-                self._put(
-                    stored.id,
-                    HandEntry(model, False, stored.created_at, f"upload:{stored.file_type}"),
+                entry = HandEntry(
+                    prepare_hand(model), False, stored.created_at, f"upload:{stored.file_type}"
                 )
+                self._put(stored.id, entry)
             except Exception as exc:  # a row that no longer loads must not stop the service
                 message = f"stored hand {stored.id!r} could not be re-imported: {exc}"
                 log.error(message)
@@ -261,19 +269,20 @@ class HandCatalog(_Catalog):
         file_type: str,
         handedness: str,
         name: str | None = None,
-        model: HandModel | None = None,
+        hand: PreparedHand | None = None,
     ) -> HandEntry:
-        """Import, persist (one transaction) and cache an uploaded glTF/GLB hand.
+        """Import, prepare, persist (one transaction) and cache an uploaded glTF/GLB hand.
 
-        ``model``: the file imported already (by a bulk worker, with an id from
-        :meth:`new_id`); otherwise it is imported here.
+        ``hand``: the file imported and prepared already (by a bulk worker, with an id
+        from :meth:`new_id`); otherwise it is imported and prepared here.
         """
-        if model is None:
-            model = load_gltf(data, handedness, name=name, id=self.new_id())
+        if hand is None:
+            hand = prepare_hand(load_gltf(data, handedness, name=name, id=self.new_id()))
+        model = hand.model
         if model.id in self:
             raise Conflict(f"a hand with id {model.id!r} exists already")
         hand_id = model.id
-        entry = HandEntry(model, False, now_iso(), f"upload:{file_type}")
+        entry = HandEntry(hand, False, now_iso(), f"upload:{file_type}")
         self.store.add_hand(
             StoredHand(
                 id=hand_id,

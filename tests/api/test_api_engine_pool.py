@@ -32,7 +32,7 @@ from service.hand import JOINT_NAMES, default_hand
 from service.hand.kinematics import angles_to_poses
 from service.objects import from_primitive
 from service.objects import model as model_module
-from service.prepared import PreparedHand
+from service.prepared import PreparedHand, prepare_hand
 from service.thresholds import Thresholds
 from service.warmup import warm_up
 
@@ -159,7 +159,7 @@ def test_a_worker_prepares_an_object_when_it_receives_it(monkeypatch):
     sends: the object is ready when it arrives; creating the session and its frames
     build nothing."""
     sphere = from_primitive({"type": "sphere", "radius": 0.03}, object_id="demo-sphere")
-    hand = default_hand("right")
+    hand = prepare_hand(default_hand("right"))
     built = []
     real = model_module.prepare_collision
 
@@ -196,10 +196,10 @@ def _kernel_signatures() -> int:
 
 
 def test_a_worker_prepares_a_hand_when_it_receives_it():
-    """An unpickled hand is read-only again and prepared on receipt (its skinning,
-    collision and gesture tables): the session uses that prepared hand, and its first
-    frames (angles, and tracked joint poses: the quaternion kernel) compile no new
-    kernel version."""
+    """A hand arrives prepared (its skinning, collision and gesture tables, as the
+    catalog holds it), its model's arrays read-only again: the session uses that
+    prepared hand, and its first frames (angles, and tracked joint poses: the
+    quaternion kernel) compile no new kernel version."""
     warm_up()
     hand = default_hand("right")
     poses = angles_to_poses(hand, GRASP_ANGLES)
@@ -209,7 +209,8 @@ def test_a_worker_prepares_a_hand_when_it_receives_it():
         for name, p, q in zip(JOINT_NAMES, poses, quaternions, strict=True)
     }
     handler = engine_pool.EngineHandler()
-    handler("model", ("h", pickle.dumps(hand, protocol=pickle.HIGHEST_PROTOCOL)))
+    blob = pickle.dumps(prepare_hand(hand), protocol=pickle.HIGHEST_PROTOCOL)
+    handler("model", ("h", blob))
     received = handler.models["h"]
     assert isinstance(received, PreparedHand) and received.model is not hand
     model = received.model

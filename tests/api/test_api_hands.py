@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import gc
 import json
+import weakref
 
 import pytest
 from api_support import assert_problem
+from frames_support import SPHERE, angles_frame, grasp_release_frames
 
+from service import pipeline
 from service.hand import JOINT_NAMES, default_hand
+from service.prepared import PreparedHand
 
 
 def test_builtin_hands_are_listed(client):
@@ -90,3 +95,36 @@ def test_delete_uploaded_hand(client, hand_glb):
     ).json()["id"]
     assert client.delete(f"/v1/hands/{hand_id}").status_code == 204
     assert_problem(client.get(f"/v1/hands/{hand_id}"), 404)
+
+
+def test_the_catalog_holds_a_prepared_hand_and_frees_it_once_deleted(
+    client, hand_glb, monkeypatch
+):
+    """An upload is prepared once, when it is stored: a validation, a session and a
+    replay run on the catalog's prepared hand and prepare nothing; once the hand is
+    deleted (its session ended) nothing keeps it or its model."""
+    hand_id = client.post(
+        "/v1/hands", files={"file": ("r.glb", hand_glb)}, data={"handedness": "right"}
+    ).json()["id"]
+    entry = client.app.state.hands.get(hand_id)
+    assert isinstance(entry.hand, PreparedHand) and entry.hand.model is entry.model
+    refs = [weakref.ref(entry.hand), weakref.ref(entry.model)]
+    del entry
+    prepared = []
+    real = pipeline.prepare_hand
+    monkeypatch.setattr(pipeline, "prepare_hand", lambda m: prepared.append(m) or real(m))
+    frames = grasp_release_frames(steps=3, hold=1)
+    body = {"model": hand_id, "hand": angles_frame(0.8)["hand"], "objects": SPHERE}
+    assert client.post("/v1/validate", json=body).status_code == 200
+    sid = client.post("/v1/sessions", json={"model": hand_id, "objects": SPHERE}).json()
+    for frame in frames:
+        r = client.post(f"/v1/sessions/{sid['session_id']}/frames", json=frame)
+        assert r.status_code == 200, r.text
+    replay = {"model": hand_id, "objects": SPHERE, "frames": frames}
+    assert client.post("/v1/replay", json=replay).status_code == 200
+    assert prepared == []
+    assert all(ref() is not None for ref in refs)  # the catalog and the session hold it
+    assert client.delete(f"/v1/hands/{hand_id}").status_code == 204
+    assert client.delete(f"/v1/sessions/{sid['session_id']}").status_code == 204
+    gc.collect()
+    assert [ref() for ref in refs] == [None, None]
