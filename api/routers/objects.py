@@ -12,7 +12,6 @@ from fastapi import APIRouter, Depends, Query, Request, Response, status
 from api.deps import get_objects, get_settings
 from api.problems import ApiProblem, problem_responses
 from api.schemas.objects import (
-    FILE_TYPES,
     OBJECT_FILE_SCHEMA,
     CleaningOut,
     MeshOut,
@@ -32,7 +31,7 @@ from api.uploads import (
     read_multipart,
     unsupported_media,
 )
-from service.objects import ObjectModel
+from service.objects import SUPPORTED_FILE_TYPES, ObjectModel
 
 __all__ = ["router"]
 
@@ -73,7 +72,7 @@ async def object_model(
     if media == "multipart/form-data":
         upload = await read_multipart(request, ObjectFileForm)
         form: ObjectFileForm = upload.fields  # type: ignore[assignment]
-        kind = file_type_of(upload.filename, form.file_type, FILE_TYPES)
+        kind = file_type_of(upload.filename, form.file_type, SUPPORTED_FILE_TYPES)
         name = form.name or clean_name(PurePath(upload.filename).stem) or kind
         return await bulk.call(
             "object_file", upload.data, kind, name, form.friction, limit, object_id

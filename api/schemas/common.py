@@ -14,8 +14,9 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
+from service.limits import MAX_COORDINATE
+
 __all__ = [
-    "MAX_COORDINATE",
     "NAME_PATTERN",
     "Coordinate",
     "FiniteFloat",
@@ -28,8 +29,6 @@ __all__ = [
     "Vec3",
 ]
 
-#: Largest accepted absolute coordinate or size, metres (as in service.objects).
-MAX_COORDINATE = 1e6
 #: A name: no control character (C0, DEL, C1), NUL included.
 NAME_PATTERN = r"^[^\x00-\x1f\x7f-\x9f]*$"
 

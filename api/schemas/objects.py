@@ -7,16 +7,16 @@ from typing import Annotated, Any, Literal
 from pydantic import ConfigDict, Field, model_validator
 
 from api.schemas.common import (
-    MAX_COORDINATE,
     Friction,
     ItemName,
     ResponseModel,
     StrictModel,
     Vec3,
 )
+from service.limits import MAX_COORDINATE
+from service.objects import SUPPORTED_FILE_TYPES
 
 __all__ = [
-    "FILE_TYPES",
     "MAX_MESH_TRIANGLES",
     "MAX_MESH_VERTICES",
     "BoxSpec",
@@ -38,8 +38,6 @@ __all__ = [
 #: is normally far below, and the body size limit below that.
 MAX_MESH_VERTICES = 5_000_000
 MAX_MESH_TRIANGLES = 5_000_000
-#: Mesh file types accepted by multipart upload (from the extension or `file_type`).
-FILE_TYPES = ("stl", "obj", "ply", "off", "glb", "gltf")
 
 Size = Annotated[
     float, Field(gt=0.0, le=MAX_COORDINATE, allow_inf_nan=False, description="metres, > 0")
@@ -165,7 +163,7 @@ class ObjectFileForm(StrictModel):
 
     name: ItemName | None = None
     friction: Friction = 0.5
-    file_type: Literal[FILE_TYPES] | None = None  # type: ignore[valid-type]
+    file_type: Literal[SUPPORTED_FILE_TYPES] | None = None  # type: ignore[valid-type]
 
 
 OBJECT_FILE_SCHEMA: dict[str, Any] = {
@@ -193,7 +191,7 @@ OBJECT_FILE_SCHEMA: dict[str, Any] = {
         },
         "file_type": {
             "type": "string",
-            "enum": list(FILE_TYPES),
+            "enum": list(SUPPORTED_FILE_TYPES),
             "description": "default: from the file name's extension",
         },
     },

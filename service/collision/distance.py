@@ -40,6 +40,7 @@ from typing import NamedTuple
 import numpy as np
 
 from service.collision.kernels import distance as kernels
+from service.collision.kernels.padding import GROW, PAD, SLAB_GROW
 from service.collision.spheres import SphereTree
 from service.errors import InvalidInput
 
@@ -195,7 +196,7 @@ def build_surface_tables(vertices, faces, face_normals, tree: SphereTree) -> Sur
     radii = np.linalg.norm(tri - centers[:, None, :], axis=2).max(axis=1)
     centroid = tri.mean(axis=1)
     offset = tri - centroid[:, None, :]
-    disc = np.sqrt(np.einsum("fkj,fkj->fk", offset, offset).max(axis=1)) * (1.0 + 1e-12) + 1e-15
+    disc = np.sqrt(np.einsum("fkj,fkj->fk", offset, offset).max(axis=1)) * GROW + PAD
     height = np.abs(np.einsum("fkj,fj->fk", offset, face_normals)).max(axis=1)
     arrays = (
         tri,
@@ -208,7 +209,7 @@ def build_surface_tables(vertices, faces, face_normals, tree: SphereTree) -> Sur
         np.ascontiguousarray(centroid.T),
         np.ascontiguousarray(face_normals.T),
         disc,
-        height * (1.0 + 1e-9) + 1e-15,
+        height * SLAB_GROW + PAD,
         *_node_slabs(tri, face_normals, tree),
     )
     for array in arrays:
@@ -271,8 +272,8 @@ def _node_slabs(tri: np.ndarray, face_normals: np.ndarray, tree: SphereTree):
     pad = 1e-12 * (tree.radii + 1e-3)
     return (
         np.ascontiguousarray(normals.T),
-        thickness * (1.0 + 1e-9) + pad + 1e-15,
-        disc * (1.0 + 1e-9) + pad + 1e-15,
+        thickness * SLAB_GROW + pad + PAD,
+        disc * SLAB_GROW + pad + PAD,
     )
 
 

@@ -57,6 +57,7 @@ import numpy as np
 
 from service.errors import InvalidInput
 from service.hand.joints import FINGERS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PALM
+from service.limits import MAX_COORDINATE
 
 __all__ = [
     "JOINT_LAYOUTS",
@@ -150,7 +151,6 @@ _PALM_ROWS = np.array(
     [JOINT_INDEX["wrist"], JOINT_INDEX["thumb-metacarpal"]]
     + [JOINT_INDEX[f"{f}-finger-phalanx-proximal"] for f in FINGERS[1:]]
 )
-_MAX_COORDINATE = 1e6  # metres, as the API's bound on any coordinate
 
 
 _TITLES = {"webxr": "WebXR", "openxr": "OpenXR", "unity": "Unity XR Hands"}
@@ -265,7 +265,7 @@ def _plain_landmarks(value: object) -> np.ndarray | None:
         out = np.array(value, dtype=np.float64)
     except OverflowError:
         return None
-    if not (np.isfinite(out).all() and np.abs(out).max() <= _MAX_COORDINATE):
+    if not (np.isfinite(out).all() and np.abs(out).max() <= MAX_COORDINATE):
         return None
     return out
 
@@ -310,7 +310,7 @@ def parse_landmarks(value: object) -> np.ndarray:
             if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
                 raise InvalidInput(f"expected {where} to hold numbers, got {type(x).__name__}")
             f = float(x)
-            if not math.isfinite(f) or abs(f) > _MAX_COORDINATE:
+            if not math.isfinite(f) or abs(f) > MAX_COORDINATE:
                 raise InvalidInput(f"expected {where} to be finite metres, got {f}")
             out[i, c] = f
     return out

@@ -1,5 +1,6 @@
 """Manipulated objects: validated, cleaned, preprocessed triangle meshes."""
 
+from service.limits import MAX_COORDINATE
 from service.objects.cleaning import CleaningReport
 from service.objects.model import ObjectModel, transform_object_vertices
 from service.objects.sources import (
@@ -11,7 +12,6 @@ from service.objects.sources import (
     from_mesh,
     from_primitive,
 )
-from service.objects.validation import MAX_COORDINATE
 
 __all__ = [
     "DEFAULT_FRICTION",

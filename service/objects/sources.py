@@ -22,10 +22,10 @@ import trimesh
 from service.collision.spheres import build_sphere_tree
 from service.errors import InvalidInput
 from service.file_checks import check_mesh_file
+from service.limits import MAX_COORDINATE
 from service.objects.cleaning import clean_mesh, orient_outward
 from service.objects.model import ObjectModel, prepared_object
 from service.objects.validation import (
-    MAX_COORDINATE,
     check_faces,
     check_friction,
     check_max_triangles,

@@ -11,20 +11,15 @@ from numbers import Real
 import numpy as np
 
 from service.errors import InvalidInput
+from service.limits import MAX_COORDINATE
 
 __all__ = [
-    "MAX_COORDINATE",
     "check_faces",
     "check_friction",
     "check_max_triangles",
     "check_name",
     "check_vertices",
 ]
-
-#: Largest accepted absolute coordinate, metres. Hand-held objects measure centimetres
-#: to metres; a coordinate beyond a thousand kilometres is a unit or export error, and
-#: refusing it keeps every later square and cross product far from overflow.
-MAX_COORDINATE = 1e6
 
 
 _CONTROL = re.compile("[\x00-\x1f\x7f-\x9f]")

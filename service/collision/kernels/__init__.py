@@ -9,6 +9,7 @@ these kernels (:data:`service.jit.kernel`); the kernels call only each other:
 * :mod:`~service.collision.kernels.distance`: closest points, nearest triangles,
   signed distances and distance bounds;
 * :mod:`~service.collision.kernels.contact`: per hand label depths and contact points;
+* :mod:`~service.collision.kernels.padding`: the paddings every pruning bound is grown by;
 * :mod:`~service.collision.kernels.passes`: the fused per-object passes a frame runs,
   made of the kernels above.
 

@@ -21,11 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from service.collision.kernels.padding import GROW, PAD, SLAB_GROW
 from service.jit import kernel
 
 __all__ = [
-    "GROW",
-    "PAD",
     "ball_leaves",
     "candidate_pairs",
     "descend",
@@ -37,10 +36,6 @@ __all__ = [
 
 SLAB_LEVELS = 2
 """The slab tests pay off on the two deepest levels only."""
-GROW = 1.0 + 1e-12
-"""Relative padding of radii for rounding."""
-PAD = 1e-15
-"""Absolute padding, metres."""
 
 
 @kernel
@@ -232,7 +227,7 @@ def _slab(o):
     height = 0.0
     for k in range(3):
         height = max(height, abs(o[0, k] * nx + o[2, k] * nz + o[1, k] * ny))
-    return nx, ny, nz, height * (1.0 + 1e-9) + PAD
+    return nx, ny, nz, height * SLAB_GROW + PAD
 
 
 @kernel

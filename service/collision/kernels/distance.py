@@ -15,9 +15,10 @@ functions of :mod:`service.collision.distance` (and the depth and near queries o
   (the given upper bound, tightened by ``|p − c| + r`` at the leaves and by every exact
   triangle distance): the node's sphere on the upper levels, the node's slab-and-disc
   on the two deepest ones and each triangle's own slab-and-disc before its exact
-  distance. The bound is padded (``(1 + 1e-9) b + 1e-12``) so that rounding never drops
-  the nearest triangle nor one tied with it; ties go to the first triangle in the
-  tree's order (leaf, then slot), whatever the bounds.
+  distance. The bound is padded (``(1 + 1e-9) b + 1e-12``,
+  :mod:`~service.collision.kernels.padding`) so that rounding never drops the nearest
+  triangle nor one tied with it; ties go to the first triangle in the tree's order
+  (leaf, then slot), whatever the bounds.
 * :func:`signed_one`: the same with the angle-weighted pseudo-normal of the closest
   feature and the sign of ``(p − closest) · normal`` (negative inside).
 * Batched loops over points: :func:`nearest_points`, :func:`signed_points`,
@@ -36,6 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from service.collision.kernels.padding import GROW, PAD, REACH_PAD, SLAB_GROW
 from service.jit import kernel
 
 __all__ = [
@@ -194,7 +196,7 @@ def _slab_lower(px, py, pz, cx, cy, cz, nx, ny, nz, thickness, disc):
 @kernel
 def _reach2(best):
     """Squared pruning radius for a bound ``best``, padded for rounding."""
-    reach = best * (1.0 + 1e-9) + 1e-12
+    reach = best * SLAB_GROW + REACH_PAD
     return reach * reach
 
 
@@ -416,7 +418,7 @@ def greedy_bounds(nodes, links, faces, pseudo_normals, leaves, layout, points):
     triangle = np.empty(n, dtype=np.int64)
     for i in range(n):
         d2, f = _greedy_one(mesh, points[i, 0], points[i, 1], points[i, 2])
-        bound[i] = math.sqrt(d2) * (1.0 + 1e-12) + 1e-15
+        bound[i] = math.sqrt(d2) * GROW + PAD
         triangle[i] = f
     return bound, triangle
 
@@ -425,7 +427,7 @@ def greedy_bounds(nodes, links, faces, pseudo_normals, leaves, layout, points):
 def _triangle_bound(tri, px, py, pz, f):
     cx, cy, cz, _ = closest_point(px, py, pz, tri, f)
     dx, dy, dz = px - cx, py - cy, pz - cz
-    return math.sqrt(dot(dx, dy, dz, dx, dy, dz)) * (1.0 + 1e-12) + 1e-15
+    return math.sqrt(dot(dx, dy, dz, dx, dy, dz)) * GROW + PAD
 
 
 @kernel
@@ -485,7 +487,7 @@ def memory_bounds_of(mesh, points, ids, memory_triangle, memory_where, reach):
             bound[i] = _triangle_bound(mesh.faces, px, py, pz, last)
             continue
         d2, f = _greedy_one(mesh, px, py, pz)
-        bound[i] = math.sqrt(d2) * (1.0 + 1e-12) + 1e-15
+        bound[i] = math.sqrt(d2) * GROW + PAD
         memory_triangle[v] = f
         memory_where[v, 0], memory_where[v, 1], memory_where[v, 2] = px, py, pz
     return bound
