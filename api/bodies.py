@@ -27,11 +27,13 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import HTTPConnection, Request
 
-from api.problems import ApiProblem, validation_problem
+from api.bulk.messages import ValidateBody
+from api.problems import ApiProblem
+from api.validation import validated
 
 __all__ = [
     "INLINE_BYTES",
@@ -39,7 +41,6 @@ __all__ = [
     "json_request_body",
     "parse_json",
     "read_json",
-    "validated",
 ]
 
 Model = TypeVar("Model", bound=BaseModel)
@@ -47,16 +48,6 @@ Model = TypeVar("Model", bound=BaseModel)
 #: Largest body validated where it arrives (on the event loop); larger ones go to a
 #: bulk worker.
 INLINE_BYTES = 64 * 1024
-
-
-def validated(model: type[Model], data: bytes | str, prefix: Sequence[str | int] = ()) -> Model:
-    """``model`` validated from JSON ``data``; a failure raises the 400/422 problem
-    (``loc`` prefixed with ``prefix``)."""
-    try:
-        return model.model_validate_json(data)
-    except ValidationError as exc:
-        errors = exc.errors(include_url=False, include_input=False, include_context=False)
-        raise validation_problem(errors, prefix=prefix) from None
 
 
 async def parse_json(
@@ -68,7 +59,7 @@ async def parse_json(
     bulk = getattr(conn.app.state, "bulk", None)
     if bulk is None:  # before the lifespan started
         return await run_in_threadpool(validated, model, data, prefix)
-    return await bulk.call("validate", model, data, tuple(prefix))
+    return await bulk.call(ValidateBody(model, data, tuple(prefix)))
 
 
 async def read_json(request: Request, model: type[Model]) -> Model:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from starlette.requests import HTTPConnection
 
-from api.engine_pool import EnginePool
+from api.engine.pool import Engines
 from api.metrics import Metrics
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
@@ -31,6 +31,6 @@ async def get_metrics(conn: HTTPConnection) -> Metrics:
     return conn.app.state.metrics
 
 
-async def get_engines(conn: HTTPConnection) -> EnginePool | None:
-    """The engine workers, or None when sessions run in the API process."""
-    return getattr(conn.app.state, "engines", None)
+async def get_engines(conn: HTTPConnection) -> Engines:
+    """What makes the sessions' engines: the engine workers, or this process."""
+    return conn.app.state.engines

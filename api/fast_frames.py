@@ -34,7 +34,7 @@ from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from api.bodies import INLINE_BYTES
-from api.engine_pool import EngineTimeout
+from api.engine.sessions import EngineTimeout
 from api.problems import problem_response
 from api.routers.sessions import run_frame_async
 from api.schemas.frames import FrameIn

@@ -13,9 +13,11 @@
 ``metrics``
     :class:`api.metrics.Metrics` (register more with ``metrics.gauge`` / ``metrics.add``).
 ``engines``
-    :class:`api.engine_pool.EnginePool`, or None (sessions in this process).
+    :class:`api.engine.pool.EnginePool`, or :class:`api.engine.sessions.LocalEngines`
+    (sessions in this process).
 ``bulk``
-    :class:`api.bulk.BulkPool`, or :class:`api.bulk.LocalBulk` (this process's threads).
+    :class:`api.bulk.pool.BulkPool`, or :class:`api.bulk.pool.LocalBulk` (this
+    process's threads).
 
 Routers never touch ``app.state`` directly: they use the dependencies of
 :mod:`api.deps`.
@@ -34,8 +36,9 @@ from fastapi.openapi.utils import get_openapi
 from pydantic.json_schema import models_json_schema
 from starlette.concurrency import run_in_threadpool
 
-from api.bulk import BulkPool, LocalBulk
-from api.engine_pool import EnginePool
+from api.bulk.pool import BulkPool, LocalBulk
+from api.engine.pool import EnginePool
+from api.engine.sessions import LocalEngines
 from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware, InternalErrorMiddleware
@@ -80,7 +83,7 @@ def _load(app: FastAPI) -> None:
     app.state.objects.load()
     sessions = app.state.sessions = SessionStore(settings.session_ttl_s, settings.max_sessions)
     workers = settings.engine_worker_count
-    app.state.engines = None
+    app.state.engines = LocalEngines()
     app.state.bulk = LocalBulk()
     # the workers start (and compile) alongside this process's own warm-up
     if workers:
@@ -91,8 +94,7 @@ def _load(app: FastAPI) -> None:
         app.state.bulk = BulkPool(settings.bulk_workers, timeout_s=settings.engine_timeout_s)
     compiled = warm_up()  # the engine's kernels, before the first client frame
     for pool in (app.state.engines, app.state.bulk):
-        if pool is not None:
-            pool.wait_ready()
+        pool.wait_ready()
     log.info(
         "cgahand ready: %d objects, %d hands, store %s, kernels ready in %.2f s, "
         "%d engine workers, %d bulk workers",

@@ -29,11 +29,11 @@ from typing import Annotated, Any
 import pydantic_core
 from pydantic import Field, TypeAdapter, ValidationError
 
-from api.bodies import validated
 from api.problems import MAX_REPORTED_ERRORS, ApiProblem, validation_problem
 from api.schemas.common import ItemName, StrictModel
 from api.schemas.frames import FrameIn
 from api.schemas.sessions import ReplayHeader, ReplayRequest, SessionSettings
+from api.validation import validated
 
 __all__ = ["JSONL_TYPES", "ReplayForm", "ReplayInput", "parse_jsonl", "parse_replay"]
 

@@ -1,7 +1,7 @@
 """The in-memory session store (``app.state.sessions``).
 
-A session is an engine :class:`service.pipeline.Session` plus what the API reports
-about it. Behaviour:
+A session is an engine session (:class:`api.engine.sessions.EngineSession`) plus what
+the API reports about it. Behaviour:
 
 - **TTL, sliding.** A session lives ``CGAHAND_SESSION_TTL_S`` seconds after its last
   frame (HTTP or WebSocket); creating it or opening its stream counts as use, reading
@@ -12,20 +12,22 @@ about it. Behaviour:
   problem (``urn:cgahand:problem:too-many-sessions``) with ``Retry-After`` set to the
   seconds until the oldest idle session expires. A full store is a capacity limit of
   this replica, not a fault of the request, hence 503 rather than 409.
-- **Engines.** A session's engine is a :class:`service.pipeline.Session` in this
-  process, or a :class:`api.engine_pool.RemoteSession` in an engine worker
-  (``CGAHAND_ENGINE_WORKERS``); dropping an entry frees the worker's session. When a
-  worker dies its sessions leave the store at once (:meth:`SessionStore.discard_lost`,
-  also done on every create and count), so they no longer hold a place under the cap;
-  for a TTL afterwards their ids answer 404 "the session's engine worker stopped".
-- **Locking.** An engine session is not thread-safe: :meth:`SessionEntry.process_json`
-  holds the entry's lock, so frames of one session are processed one at a time in the
-  order they reach it (HTTP requests in the thread pool, a WebSocket's frames one in
-  flight); an engine worker runs its requests in the order they were sent. The store's
-  own lock guards only the dict, never engine work.
+- **Engines.** A session's engine lives in this process or in an engine worker
+  (``CGAHAND_ENGINE_WORKERS``, :mod:`api.engine`); the entry uses it through the one
+  interface and closing an entry frees it. When a worker dies its sessions leave the
+  store at once (:meth:`SessionStore.discard_lost`, also done on every create and
+  count), so they no longer hold a place under the cap; for a TTL afterwards their ids
+  answer 404 "the session's engine worker stopped".
+- **Order.** Frames of one session are processed one at a time in the order they reach
+  it (HTTP requests in the thread pool, a WebSocket's frames one in flight): an engine
+  session in this process holds its own lock, an engine worker runs its requests in
+  the order they were sent. The store's own lock guards only the dict, never engine
+  work.
 
-Behind several replicas sessions would need a shared store (DESIGN.md §3); this one is
-per API process (its engine workers included).
+The store is per API process (its engine workers included). Behind several replicas
+sessions would need a store they share, or each client kept on one replica: a
+session's state is one value (:attr:`service.pipeline.Session.state`) that another
+process can resume (``docs/ARCHITECTURE.md``, "Where state lives").
 """
 
 from __future__ import annotations
@@ -38,10 +40,9 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
-from api.engine_pool import EngineLost, RemoteSession, result_json
+from api.engine.sessions import EngineLost, EngineSession
 from api.problems import ApiProblem
 from service.errors import NotFound
-from service.pipeline import Session
 
 __all__ = ["SessionEntry", "SessionStore", "iso_time", "unknown_session"]
 
@@ -60,7 +61,7 @@ class SessionEntry:
     """One live session: the engine state, its settings and its lifetime."""
 
     id: str
-    engine: Session | RemoteSession
+    engine: EngineSession
     model_id: str
     handedness: str
     skinning: str
@@ -70,7 +71,6 @@ class SessionEntry:
     ttl_s: float
     expires_mono: float  # monotonic deadline
     clock: Callable[[], float] = field(repr=False, default=time.monotonic)
-    lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
 
     def touch(self) -> None:
         """Push the deadline back to ``ttl_s`` from now."""
@@ -89,44 +89,29 @@ class SessionEntry:
         return self.engine.frames
 
     def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
-        """Run one frame through the engine session, under the session's lock: the
-        result's JSON, with ``extra`` keys added."""
-        with self.lock:
-            if self.remote:
-                data = self.engine.process_json(frame, extra)
-            else:
-                data = result_json(self.engine, frame, extra)
-            self.touch()
+        """Run one frame (a plain dict) through the engine session, from a thread: the
+        result's JSON, with ``extra`` keys added. A frame is a use (:meth:`touch`)."""
+        data = self.engine.process_json(frame, extra)
+        self.touch()
         return data
 
-    @property
-    def remote(self) -> bool:
-        """Whether the engine lives in an engine worker (:mod:`api.engine_pool`)."""
-        return isinstance(self.engine, RemoteSession)
-
-    @property
-    def lost(self) -> bool:
-        """The engine worker holding the session died (the session with it)."""
-        return self.remote and self.engine.lost
-
     async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
-        """:meth:`process_json` for a session in an engine worker, from a coroutine.
-
-        No lock: the worker runs its requests one at a time, in the order they were
-        sent, which is what the lock guarantees in the API process.
-        """
+        """:meth:`process_json` from a coroutine, without blocking the event loop."""
         data = await self.engine.process_json_async(frame, extra)
         self.touch()
         return data
 
+    @property
+    def lost(self) -> bool:
+        """The engine worker holding the session died (the session with it)."""
+        return self.engine.lost
+
     def close(self) -> None:
-        """Free the engine (a worker's session); the entry is out of the store."""
-        if self.remote and not self.engine.lost:
-            self.engine.close()
+        """Free the engine; the entry is out of the store."""
+        self.engine.close()
 
     def summary(self) -> dict:
-        with self.lock:
-            return self.engine.summary()
+        return self.engine.summary()
 
 
 class SessionStore:
@@ -164,7 +149,7 @@ class SessionStore:
 
     def create(
         self,
-        engine: Session | RemoteSession,
+        engine: EngineSession,
         *,
         model_id: str,
         handedness: str,

@@ -49,7 +49,7 @@ class Settings(BaseSettings):
     log_level : str
         ``critical``, ``error``, ``warning``, ``info`` or ``debug``.
     engine_workers : int or None
-        Processes the sessions' engines run in (:mod:`api.engine_pool`); 0: in the API
+        Processes the sessions' engines run in (:mod:`api.engine`); 0: in the API
         process; unset (default): one per usable core, 0 on a single core.
     engine_timeout_s : float
         A request to an engine worker that answers nothing for this long (stopped,

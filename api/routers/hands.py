@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, File, Form, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
+from api.bulk.messages import HandFromFile
 from api.deps import get_hands
 from api.problems import problem_responses
 from api.schemas.common import NAME_PATTERN
@@ -92,7 +93,7 @@ async def create_hand(
     explicit = None if "." in filename else _sniff(data)
     kind = file_type_of(filename, explicit, HAND_FILE_TYPES)
     hand_id = hands.new_id()
-    hand = await request.app.state.bulk.call("hand_file", data, handedness, name, hand_id)
+    hand = await request.app.state.bulk.call(HandFromFile(data, handedness, name, hand_id))
     entry = await run_in_threadpool(hands.add, data, kind, handedness, name=name, hand=hand)
     response.headers["Location"] = f"/v1/hands/{entry.model.id}"
     return hand_out(entry)

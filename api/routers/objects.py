@@ -9,6 +9,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 
+from api.bulk.messages import ObjectFromFile, ObjectFromJson
 from api.deps import get_objects, get_settings
 from api.problems import ApiProblem, problem_responses
 from api.schemas.objects import (
@@ -68,15 +69,14 @@ async def object_model(
             raise ApiProblem(
                 400, "the request body is empty; expected a JSON object", slug="malformed-json"
             )
-        return await bulk.call("object_json", body, limit, object_id)
+        return await bulk.call(ObjectFromJson(body, limit, object_id))
     if media == "multipart/form-data":
         upload = await read_multipart(request, ObjectFileForm)
         form: ObjectFileForm = upload.fields  # type: ignore[assignment]
         kind = file_type_of(upload.filename, form.file_type, SUPPORTED_FILE_TYPES)
         name = form.name or clean_name(PurePath(upload.filename).stem) or kind
-        return await bulk.call(
-            "object_file", upload.data, kind, name, form.friction, limit, object_id
-        )
+        build = ObjectFromFile(upload.data, kind, name, form.friction, limit, object_id)
+        return await bulk.call(build)
     raise unsupported_media(media, "application/json or multipart/form-data")
 
 

@@ -20,12 +20,13 @@ from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 from starlette.types import Receive, Scope, Send
 
-from api.bulk import BULK_TIMEOUT_S
+from api.bulk.messages import DropReplay, ParseReplay, RunReplay
+from api.bulk.pool import BULK_TIMEOUT_S
 from api.deps import get_hands, get_objects, get_settings
 from api.problems import problem_responses
 from api.replay_input import JSONL_TYPES, ReplayForm
 from api.responses import json_bytes
-from api.scene import resolve_scene
+from api.scene import Scene, resolve_scene
 from api.schemas.sessions import ReplayRequest, ReplayResult
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
@@ -113,13 +114,13 @@ async def _recording(request: Request) -> tuple[str, bytes, ReplayForm | None]:
     raise unsupported_media(media, "application/json, application/x-ndjson or multipart/form-data")
 
 
-async def _run(job, job_id: str, scene, include_frames: bool, spool) -> dict:
-    """Run the parsed recording in its worker, its results written to ``spool`` as
-    they come (comma-separated); the summary."""
-    parts = job.stream(
-        "replay_run", job_id, scene.hand, scene.objects, scene.skinning, scene.thresholds,
-        include_frames, timeout_s=BULK_TIMEOUT_S,
-    )  # fmt: skip
+async def _run(job, job_id: str, scene: Scene, include_frames: bool, spool) -> dict:
+    """Run the parsed recording in its worker on the scene's prepared hand and objects,
+    its results written to ``spool`` as they come (comma-separated); the summary."""
+    run = RunReplay(
+        job_id, scene.hand, tuple(scene.objects), scene.skinning, scene.thresholds, include_frames
+    )
+    parts = job.stream(run, timeout_s=BULK_TIMEOUT_S)
     first, summary = True, {}
     async for done, value in parts:
         if done:
@@ -158,23 +159,23 @@ async def replay(
     spool = tempfile.SpooledTemporaryFile(max_size=SPOOL_BYTES)
     try:
         async with request.app.state.bulk.job() as job:
-            parsed = await job.call("replay_parse", kind, data, form, settings.max_replay_frames)
+            parsed = await job.call(ParseReplay(kind, data, form, settings.max_replay_frames))
             del data
-            s = parsed["settings"]
+            s = parsed.settings
             try:
                 scene = resolve_scene(
                     hands,
                     objects,
                     model=s.model,
-                    handedness=s.handedness or parsed["handedness"],
+                    handedness=s.handedness or parsed.handedness,
                     skinning=s.skinning,
                     thresholds=s.thresholds,
                     placements=s.objects,
                 )
             except BaseException:
-                await job.call("replay_drop", parsed["job"])
+                await job.call(DropReplay(parsed.job))
                 raise
-            summary = await _run(job, parsed["job"], scene, include_frames, spool)
+            summary = await _run(job, parsed.job, scene, include_frames, spool)
     except BaseException:
         spool.close()
         raise

@@ -29,12 +29,12 @@ from contextlib import contextmanager
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Response, WebSocket, status
-from starlette.concurrency import run_in_threadpool
 from starlette.websockets import WebSocketDisconnect
 
 from api.bodies import json_body, json_request_body, parse_json
 from api.deps import get_engines, get_hands, get_objects, get_settings
-from api.engine_pool import EngineLost, EnginePool, EngineTimeout
+from api.engine.pool import Engines
+from api.engine.sessions import EngineLost, EngineTimeout
 from api.problems import ApiProblem, problem_body, problem_responses
 from api.responses import JsonBytesResponse, json_bytes
 from api.scene import get_sessions, resolve_scene
@@ -44,7 +44,6 @@ from api.sessions import SessionEntry, SessionStore, iso_time, unknown_session
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
 from service.errors import InvalidInput, NotFound
-from service.pipeline import Session
 
 __all__ = ["WS_CLOSE_TOO_BIG", "WS_CLOSE_UNKNOWN_SESSION", "router"]
 
@@ -89,7 +88,7 @@ def create_session(
     hands: Annotated[HandCatalog, Depends(get_hands)],
     objects: Annotated[ObjectCatalog, Depends(get_objects)],
     store: Store,
-    engines: Annotated[EnginePool | None, Depends(get_engines)],
+    engines: Annotated[Engines, Depends(get_engines)],
     response: Response,
 ) -> SessionOut:
     """A hand model, skinning, thresholds and the scene's objects, tracked over time.
@@ -108,10 +107,7 @@ def create_session(
         thresholds=body.thresholds,
         placements=body.objects,
     )
-    if engines is None:
-        engine = Session(scene.hand, scene.objects, scene.skinning, scene.thresholds)
-    else:
-        engine = engines.session(scene.hand, scene.objects, scene.skinning, scene.thresholds)
+    engine = engines.session(scene.hand, scene.objects, scene.skinning, scene.thresholds)
     try:
         entry = store.create(
             engine,
@@ -122,8 +118,7 @@ def create_session(
             objects=scene.objects_out(),
         )
     except BaseException:
-        if engines is not None:
-            engine.close()
+        engine.close()
         raise
     response.headers["Location"] = f"/v1/sessions/{entry.id}"
     return session_out(entry)
@@ -150,8 +145,6 @@ def run_frame(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) ->
 async def run_frame_async(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) -> bytes:
     """:func:`run_frame` from a coroutine: a session in an engine worker is awaited on
     the event loop; one in this process runs in the thread pool."""
-    if not entry.remote:
-        return await run_in_threadpool(run_frame, entry, frame, extra)
     with _frame_errors():
         return await entry.process_json_async(frame.engine_frame(), extra)
 

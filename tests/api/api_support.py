@@ -28,7 +28,7 @@ __all__ = ["HAND_GLB", "TestClient", "assert_problem", "make_settings", "running
 
 HAND_GLB = Path(__file__).resolve().parents[1] / "data" / "webxr-generic-hand" / "right.glb"
 
-# engines in the test process unless a test asks for workers (api.engine_pool)
+# engines in the test process unless a test asks for workers (api.engine)
 _ISOLATED = {
     "api_key": None,
     "cors_origins": "",

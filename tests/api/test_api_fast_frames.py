@@ -85,12 +85,12 @@ class _Recorder:
 
 
 class _Entry:
-    remote = False  # an engine in this process (api.sessions.SessionEntry.remote)
+    """A session entry whose engine answers with the frame's handedness."""
 
     def __init__(self, fail: bool = False) -> None:
         self.fail, self.frames = fail, 0
 
-    def process_json(self, frame, extra=None) -> bytes:
+    async def process_json_async(self, frame, extra=None) -> bytes:
         if self.fail:
             raise ValueError("engine failure")
         self.frames += 1

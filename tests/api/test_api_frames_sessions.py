@@ -9,9 +9,13 @@ import pytest
 from api_support import assert_problem
 from frames_support import SPHERE, angles_frame, grasp_release_frames
 
+from api.engine.sessions import LocalEngines
 from api.schemas.sessions import SessionCreate
 from api.sessions import SessionStore
 from service.errors import NotFound
+from service.hand import default_hand
+from service.prepared import prepare_hand
+from service.thresholds import Thresholds
 
 
 def new_session(client, **body) -> dict:
@@ -176,15 +180,20 @@ def test_store_ttl_slides_and_the_cap_counts_live_sessions():
     clock = FakeClock()
     store = SessionStore(ttl_s=10.0, max_sessions=2, clock=clock)
     common = {"model_id": "m", "handedness": "right", "skinning": "cga", "thresholds": {}}
-    a = store.create(object(), objects=[], **common)  # type: ignore[arg-type]
-    b = store.create(object(), objects=[], **common)  # type: ignore[arg-type]
+    hand = prepare_hand(default_hand("right"))
+
+    def engine():  # a real engine session in this process
+        return LocalEngines().session(hand, [], "cga", Thresholds())
+
+    a = store.create(engine(), objects=[], **common)
+    b = store.create(engine(), objects=[], **common)
     clock.now += 6
     store.get(a.id, touch=True)
     clock.now += 6  # b is 12 s idle, a 6 s
     assert a.id in store and b.id not in store and len(store) == 1
     with pytest.raises(NotFound, match="unknown or expired"):
         store.get(b.id)
-    store.create(object(), objects=[], **common)  # type: ignore[arg-type]
+    store.create(engine(), objects=[], **common)
     assert len(store) == 2
     clock.now += 100
     assert len(store) == 0

@@ -26,7 +26,8 @@ from numba.core.registry import CPUDispatcher
 from starlette.websockets import WebSocketDisconnect
 
 import cga
-from api import engine_pool
+from api.engine.messages import AddModel, CreateSession, RunFrame
+from api.engine.worker import EngineHandler
 from api.main import create_app
 from service.hand import JOINT_NAMES, default_hand
 from service.hand.kinematics import angles_to_poses
@@ -64,7 +65,7 @@ def _wait(predicate, timeout: float = 10.0) -> bool:
 
 def test_sessions_in_workers_give_the_same_results_and_summary(clients):
     local, pooled = clients
-    assert local.app.state.engines is None and len(_pool(pooled)) == 2
+    assert len(local.app.state.engines) == 0 and len(_pool(pooled)) == 2
     frames = grasp_release_frames()
     sids = {c: new_session(c) for c in clients}
     results = {}
@@ -155,7 +156,7 @@ def test_worker_count_setting(settings_factory):
 
 
 def test_a_worker_prepares_an_object_when_it_receives_it(monkeypatch):
-    """The worker's request handler (what ``_worker_main`` runs) on the pickles the pool
+    """The worker's request handler (what ``engine_main`` serves) on the pickles the pool
     sends: the object is ready when it arrives; creating the session and its frames
     build nothing."""
     sphere = from_primitive({"type": "sphere", "radius": 0.03}, object_id="demo-sphere")
@@ -168,18 +169,18 @@ def test_a_worker_prepares_an_object_when_it_receives_it(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(model_module, "prepare_collision", counted)
-    handler = engine_pool.EngineHandler()
+    handler = EngineHandler()
     for key, model in (("h", hand), ("o", sphere)):
         blob = pickle.dumps(model, protocol=pickle.HIGHEST_PROTOCOL)
-        handler("model", (key, blob))
+        handler(AddModel(key, blob))
     assert len(built) == 1 and not handler.models["o"].collision.mesh.nodes.flags.writeable
     pose = np.eye(4)
     pose[:3, 3] = SPHERE[0]["pose"]["position"]
-    handler("create", ("s", "h", [("o", pose)], "cga", Thresholds()))
+    handler(CreateSession("s", "h", (("o", pose),), "cga", Thresholds()))
     for i in range(3):
         frame = angles_frame(1.0 - 0.02 * i, timestamp_ms=11.0 * i)
-        data, _ = handler("frame", ("s", frame, None))
-    assert json.loads(data)["contacts"]
+        reply = handler(RunFrame("s", frame))
+    assert json.loads(reply.json)["contacts"] and reply.frames == 3
     assert len(built) == 1
 
 
@@ -208,21 +209,21 @@ def test_a_worker_prepares_a_hand_when_it_receives_it():
         name: {"position": p[:3, 3].tolist(), "orientation": q.tolist()}
         for name, p, q in zip(JOINT_NAMES, poses, quaternions, strict=True)
     }
-    handler = engine_pool.EngineHandler()
+    handler = EngineHandler()
     blob = pickle.dumps(prepare_hand(hand), protocol=pickle.HIGHEST_PROTOCOL)
-    handler("model", ("h", blob))
+    handler(AddModel("h", blob))
     received = handler.models["h"]
     assert isinstance(received, PreparedHand) and received.model is not hand
     model = received.model
     assert not any(getattr(model, f).flags.writeable
                    for f in ("vertices", "bind", "weights", "faces"))  # fmt: skip
     before = _kernel_signatures()
-    handler("create", ("s", "h", [], "cga", Thresholds()))
-    assert handler.sessions["s"][0].prepared is received
+    handler(CreateSession("s", "h", (), "cga", Thresholds()))
+    assert handler.sessions["s"].engine.prepared is received
     frames = [
         angles_frame(0.5, 0.0),
         {"timestamp_ms": 11.0, "hand": {"handedness": "right", "joints": joints}},
     ]
     for frame in frames:
-        handler("frame", ("s", frame, None))
+        handler(RunFrame("s", frame))
     assert _kernel_signatures() == before

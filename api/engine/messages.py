@@ -1,0 +1,85 @@
+"""The requests an engine worker answers, and what they answer with.
+
+Each is a :class:`api.workers.protocol.Request` (``Request[T]``: answered with a
+``T``); the worker's :class:`api.engine.worker.EngineHandler` has one method for each.
+Models travel once per worker (:class:`AddModel`), kept under a key the pool chose;
+sessions name them by key.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from api.workers.protocol import Request
+from service.thresholds import Thresholds
+
+__all__ = ["AddModel", "CreateSession", "DropSession", "FrameReply", "GetSummary", "RunFrame"]
+
+
+@dataclass(frozen=True)
+class AddModel(Request[None]):
+    """Keep a model under ``key``: ``blob`` is the pickle of a
+    :class:`service.prepared.PreparedHand` or a :class:`service.objects.ObjectModel`
+    (ready as it is unpickled)."""
+
+    key: str
+    blob: bytes
+
+
+@dataclass(frozen=True)
+class CreateSession(Request[None]):
+    """A new engine session ``session`` on models the worker has.
+
+    Attributes
+    ----------
+    session : str
+    hand : str
+        The key of its prepared hand.
+    objects : tuple of (str, (4, 4) float64)
+        The key of each object and its pose.
+    method : str
+        The skinning method.
+    thresholds : Thresholds
+    """
+
+    session: str
+    hand: str
+    objects: tuple[tuple[str, np.ndarray], ...]
+    method: str
+    thresholds: Thresholds
+
+
+@dataclass(frozen=True)
+class FrameReply:
+    """A frame's result as JSON bytes, and the frames the session has processed."""
+
+    json: bytes
+    frames: int
+
+
+@dataclass(frozen=True)
+class RunFrame(Request[FrameReply]):
+    """One validated frame (a plain dict) through ``session``; ``extra`` keys are
+    added to its result."""
+
+    session: str
+    frame: dict[str, Any]
+    extra: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class GetSummary(Request[dict]):
+    """The summary of ``session`` (:meth:`service.pipeline.Session.summary`)."""
+
+    session: str
+
+
+@dataclass(frozen=True)
+class DropSession(Request[list[str]]):
+    """Forget ``session``; answered with the keys of the models no session uses any
+    more, which the worker dropped too."""
+
+    session: str
