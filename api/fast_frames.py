@@ -6,9 +6,10 @@ middleware) costs about half a millisecond of that per request, more than parsin
 and answering the frame itself. :class:`FramePostFastPath` answers the common case
 directly: a well-formed JSON frame for a live session. The route
 :func:`api.routers.sessions.post_frame` stays the definition of the endpoint (its
-OpenAPI entry, its errors): whenever the fast path is not sure of the answer it
-hands the request, body included, to the application, which answers exactly as if
-the fast path were not there:
+path and method, which the fast path takes from the route itself, its OpenAPI entry,
+its errors): whenever the fast path is not sure of the answer it hands the request,
+body included, to the application, which answers exactly as if the fast path were
+not there:
 
 * another method or path, a content type other than JSON;
 * a body over :data:`api.bodies.INLINE_BYTES` (the application validates it in a bulk
@@ -20,29 +21,27 @@ the fast path were not there:
   a stalled engine worker: that frame is answered 503 here (its session is gone).
 
 It sits inside the metrics, body-size and API-key middleware (they apply to it as to
-every request) and outside the application's own error handling. A session's engine
-in this process runs in the thread pool, as the route does; one in an engine worker
-is awaited on the event loop.
+every request) and outside the application's own error handling. The frame runs as
+the route and the WebSocket stream run theirs (:func:`api.frames.run_frame_async`): a
+session's engine in this process in the thread pool, one in an engine worker awaited
+on the event loop.
 """
 
 from __future__ import annotations
 
-import re
-
 from pydantic import ValidationError
 from starlette.responses import Response
+from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from api.bodies import INLINE_BYTES
 from api.engine.sessions import EngineTimeout
+from api.frames import run_frame_async
 from api.problems import problem_response
-from api.routers.sessions import run_frame_async
 from api.schemas.frames import FrameIn
 from api.sessions import SessionStore
 
 __all__ = ["FramePostFastPath"]
-
-_FRAMES = re.compile(r"/v1/sessions/([^/]+)/frames")
 
 
 class _Declined(Exception):
@@ -67,30 +66,38 @@ class FramePostFastPath:
     sessions : callable
         Returns the live :class:`~api.sessions.SessionStore` (or None before the
         application created it).
+    route : starlette Route
+        The application's route of the endpoint (``POST
+        /v1/sessions/{session_id}/frames``): the fast path takes the requests it
+        matches fully (path and method), and its one path parameter is the session id.
     """
 
-    def __init__(self, app: ASGIApp, sessions) -> None:
+    def __init__(self, app: ASGIApp, sessions, route: Route) -> None:
+        if len(route.param_convertors) != 1:
+            raise ValueError(f"expected a route with one path parameter, got {route.path!r}")
         self.app = app
         self.sessions = sessions
+        self.route = route
+        (self.parameter,) = route.param_convertors
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["method"] != "POST":
-            await self.app(scope, receive, send)
-            return
-        match = _FRAMES.fullmatch(scope["path"])
-        store: SessionStore | None = self.sessions()
-        if match is None or store is None or not _is_json(scope):
+        match, child = self.route.matches(scope)
+        store: SessionStore | None = self.sessions() if match is Match.FULL else None
+        if store is None or not _is_json(scope):
             await self.app(scope, receive, send)
             return
         body, end = await _read_body(receive)
+        session_id = child["path_params"][self.parameter]
         try:
-            response = await self._answer(store, match.group(1), body)
+            response = await self._answer(store, session_id, body, scope["path"])
         except _Declined:
             await self.app(scope, _replay(body, end, receive), send)
             return
         await response(scope, receive, send)
 
-    async def _answer(self, store: SessionStore, session_id: str, body: bytes) -> Response:
+    async def _answer(
+        self, store: SessionStore, session_id: str, body: bytes, path: str
+    ) -> Response:
         if len(body) > INLINE_BYTES:
             raise _Declined
         try:
@@ -100,7 +107,6 @@ class FramePostFastPath:
         try:
             result = await run_frame_async(store.get(session_id), frame)
         except EngineTimeout as exc:
-            path = f"/v1/sessions/{session_id}/frames"
             return problem_response(
                 exc.status, exc.detail, slug=exc.slug, instance=path, headers=exc.headers
             )

@@ -33,8 +33,10 @@ from typing import Any
 from fastapi import APIRouter, Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 from pydantic.json_schema import models_json_schema
 from starlette.concurrency import run_in_threadpool
+from starlette.routing import Route
 
 from api.bulk.pool import BulkPool, LocalBulk
 from api.engine.pool import EnginePool
@@ -43,7 +45,7 @@ from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware, InternalErrorMiddleware
 from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
-from api.routers import V1_ROUTERS, health
+from api.routers import V1_ROUTERS, health, sessions
 from api.schemas.frames import FrameIn, ValidateRequest
 from api.schemas.objects import ObjectCreate
 from api.schemas.sessions import SessionCreate
@@ -53,7 +55,7 @@ from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog, SqliteStore
 from service.warmup import warm_up
 
-__all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app"]
+__all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app", "frames_route"]
 
 VERSION = "0.1.0"
 API_PREFIX = "/v1"
@@ -162,29 +164,17 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     return doc
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the application for the given settings (read from the environment if None).
+def frames_route() -> Route:
+    """The route of :func:`api.routers.sessions.post_frame` as :func:`create_app`
+    mounts it (``POST /v1/sessions/{session_id}/frames``): the fast path's."""
+    for route in sessions.router.routes:
+        if isinstance(route, APIRoute) and route.endpoint is sessions.post_frame:
+            return Route(API_PREFIX + route.path, route.endpoint, methods=sorted(route.methods))
+    raise LookupError("the sessions router has no route of post_frame")
 
-    Nothing is opened here: the store is opened and the catalogs are loaded by the
-    lifespan (uvicorn's startup, or entering ``TestClient(app)``).
-    """
-    settings = settings or Settings()
-    app = FastAPI(
-        title="cgahand",
-        version=VERSION,
-        description=_DESCRIPTION,
-        lifespan=_lifespan,
-        openapi_tags=[
-            {"name": "frames"},
-            {"name": "sessions"},
-            {"name": "objects"},
-            {"name": "hands"},
-            {"name": "health"},
-        ],
-    )
-    app.state.settings = settings
+
+def _metrics(app: FastAPI) -> Metrics:
     metrics = Metrics()
-    app.state.metrics = metrics
     metrics.gauge(
         "cgahand_objects",
         "Objects in the catalog (demo objects included).",
@@ -196,16 +186,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lambda: _count(app, "hands"),
     )
     metrics.gauge("cgahand_sessions", "Live sessions.", lambda: _count(app, "sessions"))
+    return metrics
 
-    install_problem_handlers(app)
+
+def _mount_routers(app: FastAPI) -> None:
     app.include_router(health.router)
     v1 = APIRouter(prefix=API_PREFIX, dependencies=[Depends(require_api_key)])
     for router in V1_ROUTERS:
         v1.include_router(router)
     app.include_router(v1)
 
-    # innermost: inside the API key, the body limit, CORS and the metrics
-    app.add_middleware(FramePostFastPath, sessions=lambda: getattr(app.state, "sessions", None))
+
+def _add_middleware(app: FastAPI, settings: Settings) -> None:
+    """From the innermost out (each ``add_middleware`` wraps what came before)."""
+    # inside the API key, the body limit, CORS and the metrics
+    app.add_middleware(
+        FramePostFastPath,
+        sessions=lambda: getattr(app.state, "sessions", None),
+        route=frames_route(),
+    )
     # a bug anywhere inside is a 500 problem on a connection that stays usable, with
     # the CORS headers and counted by the metrics
     app.add_middleware(InternalErrorMiddleware)
@@ -228,7 +227,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
     app.add_middleware(
         MetricsMiddleware,
-        metrics=metrics,
+        metrics=app.state.metrics,
         templates=lambda: [
             *app.openapi().get("paths", {}),
             app.openapi_url,
@@ -236,5 +235,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             app.redoc_url,
         ],
     )
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the application for the given settings (read from the environment if None).
+
+    Nothing is opened here: the store is opened and the catalogs are loaded by the
+    lifespan (uvicorn's startup, or entering ``TestClient(app)``).
+    """
+    settings = settings or Settings()
+    app = FastAPI(
+        title="cgahand",
+        version=VERSION,
+        description=_DESCRIPTION,
+        lifespan=_lifespan,
+        openapi_tags=[
+            {"name": "frames"},
+            {"name": "sessions"},
+            {"name": "objects"},
+            {"name": "hands"},
+            {"name": "health"},
+        ],
+    )
+    app.state.settings = settings
+    app.state.metrics = _metrics(app)
+    install_problem_handlers(app)
+    _mount_routers(app)
+    _add_middleware(app, settings)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app

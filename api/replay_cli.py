@@ -150,8 +150,9 @@ def _scene_objects(settings: dict[str, Any]) -> list[dict[str, Any]]:
 def _run_local(
     settings: dict[str, Any], lines: list[str], progress: Callable[[int], None]
 ) -> tuple[list[dict], dict]:
+    from api.frames import replay_results
     from api.problems import ApiProblem
-    from api.replay_input import parse_jsonl
+    from api.replay_input import ReplayInput, parse_jsonl
     from api.scene import resolve_scene
     from api.schemas.frames import frames_handedness
     from api.schemas.sessions import ReplayHeader
@@ -194,12 +195,9 @@ def _run_local(
         placed = [*scene.objects, *(place_object(o) for o in inline)]
         session = Session(scene.hand, placed, scene.skinning, scene.thresholds)
         results = []
-        for i, frame in enumerate(frames):
-            try:
-                results.append(session.process(frame.engine_frame()).as_dict())
-            except EngineError as exc:
-                raise ReplayError(f"frame {i} (line {line_numbers[i]}): {exc}") from None
-            progress(i + 1)
+        for result in replay_results(session, ReplayInput(header, frames, line_numbers)):
+            results.append(result.as_dict())
+            progress(len(results))
         return results, session.summary()
     except EngineError as exc:
         raise ReplayError(str(exc)) from None

@@ -12,9 +12,9 @@ function-level ones included (a lazy import is a dependency all the same). The r
 * a router (``api/routers/*``) is imported by the app that mounts it (``api.main``)
   and its own package only: what two entry points share lives in a module of its own.
 
-Violations that ``api/`` still has are listed in :data:`API_ALLOWANCES`, each by
+Violations that ``api/`` still has would be listed in :data:`API_ALLOWANCES`, each by
 importer, imported module and name: any other violation fails, and an allowance that
-no longer occurs fails too (so the list only shrinks).
+no longer occurs fails too (so the list only shrinks; it is empty).
 """
 
 from __future__ import annotations
@@ -28,11 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("cga", "service", "api")
 
 #: Known violations in api/ (importer, imported module, name; a cycle is named by the
-#: edge that closes it, with the name "cycle"): the fast path runs a
-#: frame with a function of the sessions router.
-API_ALLOWANCES: set[tuple[str, str, str]] = {
-    ("api.fast_frames", "api.routers.sessions", "run_frame_async"),
-}
+#: edge that closes it, with the name "cycle"): none left.
+API_ALLOWANCES: set[tuple[str, str, str]] = set()
 _ROUTERS = "api.routers"
 _MOUNTS_ROUTERS = ("api.main", _ROUTERS)
 

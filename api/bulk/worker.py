@@ -24,13 +24,14 @@ from api.bulk.messages import (
     RunReplay,
     ValidateBody,
 )
+from api.frames import replay_results
 from api.replay_input import ReplayInput, parse_replay
 from api.responses import json_bytes
 from api.schemas.frames import frames_handedness
 from api.schemas.objects import ObjectCreate
 from api.validation import validated
 from api.workers.protocol import Emit, Handler, child_setup, serve
-from service.errors import InvalidInput, NotFound
+from service.errors import InvalidInput
 from service.hand import load_gltf
 from service.objects import ObjectModel, from_file, from_mesh, from_primitive
 from service.pipeline import Session
@@ -114,11 +115,7 @@ class BulkHandler(Handler):
         session = Session(request.hand, request.objects, request.method, request.thresholds)
         batch: list[bytes] = []
         size, sent = 0, time.monotonic()
-        for i, frame in enumerate(recording.frames):
-            try:
-                result = session.process(frame.engine_frame())
-            except (InvalidInput, NotFound) as exc:
-                raise InvalidInput(f"{recording.where(i)}: {exc}") from None
+        for result in replay_results(session, recording):
             if request.include_frames:
                 batch.append(json_bytes(result.as_dict()))
                 size += len(batch[-1])

@@ -24,8 +24,6 @@ WebSocket protocol (``/v1/sessions/{id}/stream``; the API key as a header or
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
-from contextlib import contextmanager
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Response, WebSocket, status
@@ -35,6 +33,7 @@ from api.bodies import json_body, json_request_body, parse_json
 from api.deps import get_engines, get_hands, get_objects, get_settings
 from api.engine.pool import Engines
 from api.engine.sessions import EngineLost, EngineTimeout
+from api.frames import run_frame, run_frame_async
 from api.problems import ApiProblem, problem_body, problem_responses
 from api.responses import JsonBytesResponse, json_bytes
 from api.scene import get_sessions, resolve_scene
@@ -122,31 +121,6 @@ def create_session(
         raise
     response.headers["Location"] = f"/v1/sessions/{entry.id}"
     return session_out(entry)
-
-
-@contextmanager
-def _frame_errors() -> Iterator[None]:
-    """A frame moving an unknown object is a 422; a lost engine worker stays a 404."""
-    try:
-        yield
-    except EngineLost:  # the session's engine worker stopped: the session is gone
-        raise
-    except NotFound as exc:  # the session exists; the frame names a foreign object
-        raise InvalidInput(str(exc)) from None
-
-
-def run_frame(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) -> bytes:
-    """One frame through the session (from a thread): the result's JSON, ``extra``
-    keys added."""
-    with _frame_errors():
-        return entry.process_json(frame.engine_frame(), extra)
-
-
-async def run_frame_async(entry: SessionEntry, frame: FrameIn, extra: dict | None = None) -> bytes:
-    """:func:`run_frame` from a coroutine: a session in an engine worker is awaited on
-    the event loop; one in this process runs in the thread pool."""
-    with _frame_errors():
-        return await entry.process_json_async(frame.engine_frame(), extra)
 
 
 @router.post(

@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import asyncio
 import json
+from pathlib import Path
 
 import pytest
-from api_support import assert_problem
+from api_support import assert_problem, make_settings
 from frames_support import angles_frame, grasp_release_frames, new_session, without_timing
+from starlette.routing import Route
 
 from api.fast_frames import FramePostFastPath
+from api.main import create_app, frames_route
 
 
 def test_http_frames_match_the_websocket_route(client):
@@ -129,11 +132,19 @@ def _call(app, method, path, body, chunks=1, content_type=b"application/json"):
 
 
 FRAME = json.dumps(angles_frame(0.5)).encode()
+ROUTE = frames_route()
+
+
+def test_the_route_is_the_applications():
+    """The fast path's route is the endpoint the application documents."""
+    paths = create_app(make_settings(Path("unused"))).openapi()["paths"]  # nothing is opened
+    assert (ROUTE.path, ROUTE.methods) == ("/v1/sessions/{session_id}/frames", {"POST"})
+    assert paths[ROUTE.path]["post"]["operationId"].startswith("post_frame")
 
 
 def test_an_accepted_frame_never_reaches_the_application():
     inner, entry = _Recorder(), _Entry()
-    app = FramePostFastPath(inner, lambda: _Store(s1=entry))
+    app = FramePostFastPath(inner, lambda: _Store(s1=entry), ROUTE)
     status, body = _call(app, "POST", "/v1/sessions/s1/frames", FRAME, chunks=3)
     assert (status, json.loads(body)) == (200, {"ok": True, "hand": "right"})
     assert inner.calls == [] and entry.frames == 1
@@ -159,10 +170,23 @@ def test_everything_else_reaches_the_application_with_its_body(
 ):
     inner = _Recorder()
     entries = _Store(s1=_Entry(), bad=_Entry(fail=True))
-    app = FramePostFastPath(inner, lambda: entries if store else None)
+    app = FramePostFastPath(inner, lambda: entries if store else None, ROUTE)
     status, answer = _call(app, method, path, body, chunks=2, content_type=content_type)
     assert (status, answer) == (299, b"app")
     assert inner.calls == [(path, body)]
+
+
+def test_the_fast_path_takes_what_its_route_matches():
+    """Another route (another prefix, method and parameter name): the fast path answers
+    its paths and leaves the usual one to the application."""
+    route = Route("/v2/s/{sid}/in", lambda request: None, methods=["PUT"])
+    inner, entry = _Recorder(), _Entry()
+    app = FramePostFastPath(inner, lambda: _Store(s1=entry), route)
+    assert _call(app, "PUT", "/v2/s/s1/in", FRAME)[0] == 200 and entry.frames == 1
+    for method, path in (("POST", "/v1/sessions/s1/frames"), ("POST", "/v2/s/s1/in")):
+        assert _call(app, method, path, FRAME) == (299, b"app")
+    with pytest.raises(ValueError, match="one path parameter"):
+        FramePostFastPath(inner, lambda: None, Route("/v1/frames", lambda request: None))
 
 
 def test_an_oversized_frame_is_a_413_and_the_session_goes_on(client_factory):

@@ -175,6 +175,9 @@ def test_cli_replay_json_summary_and_errors(tmp_path, capsys, monkeypatch):
     assert "ghost" in capsys.readouterr().err
     assert main(["replay", str(tmp_path / "missing.jsonl")]) == 1
     assert "cannot read" in capsys.readouterr().err
+    path.write_bytes(jsonl([angles_frame(0.1, 100.0), angles_frame(0.1, 50.0)]))
+    assert main(["replay", str(path), "--no-progress"]) == 1  # named as /v1/replay names it
+    assert "frame 1 (line 2): " in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["replay", str(path), "--object", "x@1,2"])
 
