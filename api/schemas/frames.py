@@ -536,7 +536,8 @@ class TrackingOut(OpenModel):
 
 
 class FrameResult(OpenModel):
-    """The verdict on one frame (DESIGN.md §2)."""
+    """The verdict on one frame, as :func:`service.results.frame_dict` writes it (fields
+    may be added, never removed: ``docs/ARCHITECTURE.md``, "Adding a stage")."""
 
     frame: int
     timestamp_ms: float | None
