@@ -16,6 +16,13 @@ base model's faces, labels and weights and another rest skin and bind pose:
 :meth:`PreparedHand.fitted` shares the base's tables and builds only what differs (the
 rest skin in the skinning tables, the inverse binds, the bone offsets; about 0.05 ms).
 
+A prepared hand pickles as its model (and its base, for a fitted one) and is prepared
+again where it is unpickled, as an object model prepares its collision structures: the
+pickle is the model's size, not its tables' (0.37 MB against 3 MB for the built-in
+hand), and what arrives in another process is what :func:`prepare_hand` makes there,
+each table read-only or writeable as it was made (a table that crossed a pipe out of
+band would be read-only, another kernel signature to compile).
+
 The per-frame scratch of the collision queries (refit buffers, the per-object
 nearest-triangle memory) is not prepared data: a :class:`~service.collision.HandCollider`
 owns it, so every session has its own (:meth:`PreparedHand.collider`) and a stateless
@@ -77,6 +84,12 @@ class PreparedHand:
     collision: HandTables
     gesture: GestureArrays
     base: PreparedHand | None = None
+
+    def __reduce__(self):
+        # prepared again where it is unpickled (see the module notes)
+        if self.base is None:
+            return (prepare_hand, (self.model,))
+        return (PreparedHand.fitted, (self.base, self.model))
 
     def collider(self) -> HandCollider:
         """A new collider on this hand's tables, with refit buffers and memory of its own

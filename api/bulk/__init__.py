@@ -7,7 +7,7 @@ an :class:`api.workers.pool.WorkerPool` at a lower CPU priority):
 - a JSON body over :data:`api.bodies.INLINE_BYTES` validated against its schema;
 - object uploads (their JSON body or their file's bytes) to their
   :class:`~service.objects.ObjectModel`, and glTF/GLB hand uploads to their
-  :class:`~service.prepared.PreparedHand`;
+  :class:`~service.hand.HandModel` (which the catalog prepares);
 - replays: the recording parsed and kept in the worker (its settings come back, so
   that the API resolves the hand and the objects), then run there on the catalog's
   prepared hand and objects, the results sent back in parts as they are computed

@@ -13,6 +13,7 @@ from typing import Any
 from api.replay_input import ReplayForm
 from api.schemas.sessions import SessionSettings
 from api.workers.protocol import Request
+from service.hand import HandModel
 from service.objects import ObjectModel
 from service.pipeline import PlacedObject
 from service.prepared import PreparedHand
@@ -64,8 +65,8 @@ class ObjectFromFile(Request[ObjectModel]):
 
 
 @dataclass(frozen=True)
-class HandFromFile(Request[PreparedHand]):
-    """A glTF/GLB hand upload, imported and prepared (the catalog only stores it)."""
+class HandFromFile(Request[HandModel]):
+    """A glTF/GLB hand upload's bytes to its model (the catalog prepares it)."""
 
     data: bytes
     handedness: str
@@ -98,8 +99,9 @@ class ParseReplay(Request[ParsedReplay]):
 @dataclass(frozen=True)
 class RunReplay(Request[dict]):
     """The recording ``job`` through a fresh session on the catalog's prepared hand and
-    objects: its results in parts (comma-separated JSON bytes, none when not
-    ``include_frames``) as they are computed, then the session's summary."""
+    objects (each prepared again as it is unpickled in the worker): its results in
+    parts (comma-separated JSON bytes, none when not ``include_frames``) as they are
+    computed, then the session's summary."""
 
     job: str
     hand: PreparedHand

@@ -32,10 +32,9 @@ from api.schemas.objects import ObjectCreate
 from api.validation import validated
 from api.workers.protocol import Emit, Handler, child_setup, serve
 from service.errors import InvalidInput
-from service.hand import load_gltf
+from service.hand import HandModel, load_gltf
 from service.objects import ObjectModel, from_file, from_mesh, from_primitive
 from service.pipeline import Session
-from service.prepared import PreparedHand, prepare_hand
 
 __all__ = ["PART_BYTES", "PART_INTERVAL_S", "BulkHandler", "build_object", "bulk_main"]
 
@@ -95,9 +94,8 @@ class BulkHandler(Handler):
             max_triangles=request.max_triangles, object_id=request.object_id,
         )  # fmt: skip
 
-    def hand_file(self, request: HandFromFile, emit: Emit) -> PreparedHand:
-        model = load_gltf(request.data, request.handedness, name=request.name, id=request.hand_id)
-        return prepare_hand(model)
+    def hand_file(self, request: HandFromFile, emit: Emit) -> HandModel:
+        return load_gltf(request.data, request.handedness, name=request.name, id=request.hand_id)
 
     def parse(self, request: ParseReplay, emit: Emit) -> ParsedReplay:
         recording = parse_replay(request.kind, request.data, request.form, request.limit)

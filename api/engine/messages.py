@@ -23,7 +23,8 @@ __all__ = ["AddModel", "CreateSession", "DropSession", "FrameReply", "GetSummary
 class AddModel(Request[None]):
     """Keep a model under ``key``: ``blob`` is the pickle of a
     :class:`service.prepared.PreparedHand` or a :class:`service.objects.ObjectModel`
-    (ready as it is unpickled)."""
+    (either prepares itself again as it is unpickled: ready for a session's first
+    frame)."""
 
     key: str
     blob: bytes

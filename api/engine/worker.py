@@ -2,10 +2,10 @@
 
 :func:`engine_main` is the process (kernels compiled or loaded, then
 :func:`api.workers.protocol.serve`); :class:`EngineHandler` answers the requests of
-:mod:`api.engine.messages`. Models arrive ready (a prepared hand with its tables, an
-object preparing its collision structures as it is unpickled), so a session's first
-frame builds and compiles nothing; a model is dropped once no session of the worker
-uses it.
+:mod:`api.engine.messages`. Models arrive ready (a prepared hand and an object each
+prepare themselves again as they are unpickled, as they were in the API process), so
+a session's first frame builds and compiles nothing; a model is dropped once no
+session of the worker uses it.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ class EngineHandler(Handler):
         )
 
     def add_model(self, request: AddModel, emit: Emit) -> None:
-        # a PreparedHand, or an ObjectModel (it prepares itself as it is unpickled)
+        # a PreparedHand or an ObjectModel: each prepares itself as it is unpickled
         self.models[request.key] = pickle.loads(request.blob)
 
     def create(self, request: CreateSession, emit: Emit) -> None:

@@ -93,8 +93,8 @@ async def create_hand(
     explicit = None if "." in filename else _sniff(data)
     kind = file_type_of(filename, explicit, HAND_FILE_TYPES)
     hand_id = hands.new_id()
-    hand = await request.app.state.bulk.call(HandFromFile(data, handedness, name, hand_id))
-    entry = await run_in_threadpool(hands.add, data, kind, handedness, name=name, hand=hand)
+    model = await request.app.state.bulk.call(HandFromFile(data, handedness, name, hand_id))
+    entry = await run_in_threadpool(hands.add, data, kind, handedness, name=name, model=model)
     response.headers["Location"] = f"/v1/hands/{entry.model.id}"
     return hand_out(entry)
 

@@ -269,16 +269,16 @@ class HandCatalog(_Catalog):
         file_type: str,
         handedness: str,
         name: str | None = None,
-        hand: PreparedHand | None = None,
+        model: HandModel | None = None,
     ) -> HandEntry:
         """Import, prepare, persist (one transaction) and cache an uploaded glTF/GLB hand.
 
-        ``hand``: the file imported and prepared already (by a bulk worker, with an id
-        from :meth:`new_id`); otherwise it is imported and prepared here.
+        ``model``: the file imported already (by a bulk worker, with an id from
+        :meth:`new_id`); otherwise it is imported here. It is prepared here, once.
         """
-        if hand is None:
-            hand = prepare_hand(load_gltf(data, handedness, name=name, id=self.new_id()))
-        model = hand.model
+        if model is None:
+            model = load_gltf(data, handedness, name=name, id=self.new_id())
+        hand = prepare_hand(model)
         if model.id in self:
             raise Conflict(f"a hand with id {model.id!r} exists already")
         hand_id = model.id

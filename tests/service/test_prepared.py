@@ -1,6 +1,7 @@
 """service.prepared: a hand's prepared data, held by its owner and freed with it."""
 
 import gc
+import pickle
 import weakref
 
 import numpy as np
@@ -100,3 +101,46 @@ def test_deleting_a_hand_frees_it_once_its_sessions_are_gone():
     del model, prepared, fitted, session, other, result
     gc.collect()
     assert [r() for r in refs] == [None] * len(refs)
+
+
+def _arrays(value, path="", seen=None):
+    """Every numpy array reachable from ``value``'s attributes, by path."""
+    seen = set() if seen is None else seen
+    if id(value) in seen:
+        return {}
+    seen.add(id(value))
+    if isinstance(value, np.ndarray):
+        return {path: value}
+    if isinstance(value, (list, tuple)):
+        items = enumerate(value)
+    elif hasattr(value, "__dict__"):
+        items = vars(value).items()
+    else:
+        return {}
+    out = {}
+    for key, item in items:
+        out.update(_arrays(item, f"{path}.{key}", seen))
+    return out
+
+
+def test_a_prepared_hand_pickles_as_its_model_and_is_prepared_again():
+    """Pickled with its arrays out of band (as a worker's pipe sends it), a prepared
+    hand, fitted or not, arrives as prepare_hand makes it: equal tables, each read-only
+    or writeable as made (other flags are other kernel signatures), a pickle of the
+    model's size."""
+    prepared = prepare_hand(BASE)
+    fitted = prepared.fitted(BASE.scaled(1.1))
+    for original in (prepared, fitted):
+        buffers = []
+        blob = pickle.dumps(original, protocol=5, buffer_callback=buffers.append)
+        size = len(blob) + sum(b.raw().nbytes for b in buffers)
+        models = (original.model,) + (() if original.base is None else (original.base.model,))
+        assert size < 1.1 * len(pickle.dumps(models, protocol=5))  # the models, no table
+        copy = pickle.loads(blob, buffers=[bytes(b.raw()) for b in buffers])
+        assert copy is not original and copy.model is not original.model
+        assert (copy.base is None) == (original.base is None)
+        mine, theirs = _arrays(original), _arrays(copy)
+        assert mine.keys() == theirs.keys() and len(mine) > 20
+        for path, array in mine.items():
+            assert_array_equal(theirs[path], array, err_msg=path)
+            assert theirs[path].flags.writeable == array.flags.writeable, path
