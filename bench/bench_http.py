@@ -90,9 +90,12 @@ def _free_port() -> int:
 
 
 class Server:
-    """``cgahand serve`` in a child process, stopped on exit."""
+    """``cgahand serve`` in a child process, stopped on exit (the tree at ``root``, by
+    default this one)."""
 
-    def __init__(self, engine_workers: int | None = None, **settings: str) -> None:
+    def __init__(
+        self, engine_workers: int | None = None, root: Path = ROOT, **settings: str
+    ) -> None:
         self.port = _free_port()
         self.tmp = tempfile.TemporaryDirectory(prefix="cgahand-bench-")
         env = {k: v for k, v in os.environ.items() if not k.startswith("CGAHAND_")}
@@ -100,7 +103,7 @@ class Server:
             env["CGAHAND_ENGINE_WORKERS"] = str(engine_workers)
         env.update({f"CGAHAND_{k.upper()}": str(v) for k, v in settings.items()})
         env.update(
-            PYTHONPATH=str(ROOT) + os.pathsep + env.get("PYTHONPATH", ""),
+            PYTHONPATH=str(root) + os.pathsep + env.get("PYTHONPATH", ""),
             CGAHAND_DATA_DIR=self.tmp.name,
             CGAHAND_HOST="127.0.0.1",
             CGAHAND_PORT=str(self.port),
@@ -108,7 +111,7 @@ class Server:
         )
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "api.cli", "serve"],
-            cwd=ROOT,
+            cwd=root,
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

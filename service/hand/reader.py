@@ -91,16 +91,18 @@ def read_hand(
 
 
 def fitted_hand(
-    model: HandModel, hand: HandInput, fit: SkeletonFit, poses: np.ndarray | None = None
+    model: HandModel, hand: HandInput, fit: SkeletonFit | None, poses: np.ndarray | None = None
 ) -> HandPoses:
     """The model to skin a read hand with: ``model`` for angles, else fitted bone by bone
-    to the tracked skeleton (``fit`` is updated with the hand as read: its running
-    estimate averages the tracking noise, while a filter's blend of two poses would
-    shorten the bones). ``poses`` are the poses to skin, default the hand's (a session
-    passes its filtered ones)."""
+    to the tracked skeleton (``fit``, needed for a tracked hand only, is updated with
+    the hand as read: its running estimate averages the tracking noise, while a filter's
+    blend of two poses would shorten the bones). ``poses`` are the poses to skin,
+    default the hand's (a session passes its filtered ones)."""
     poses = hand.poses if poses is None else poses
     if hand.angles:
         return HandPoses(model, model, poses, None, hand.tracked, hand.tracking)
+    if fit is None:
+        raise ValueError("a tracked hand needs a skeleton fit")
     report = _fit_of(model, fit).update(hand.poses, hand.tracked)
     return HandPoses(model, report.model, poses, report, hand.tracked, hand.tracking)
 
@@ -121,8 +123,11 @@ def hand_poses(
     joints are inferred from ``previous`` or the rest skeleton of the fit's model.
     ``offsets`` are the bone offsets of the fit's model, when the caller holds them.
     """
-    fit = SkeletonFit(model) if fit is None else _fit_of(model, fit)
-    return fitted_hand(model, read_hand(fit.model, hand, previous, offsets=offsets), fit)
+    in_use = model if fit is None else _fit_of(model, fit).model
+    read = read_hand(in_use, hand, previous, offsets=offsets)
+    if fit is None and not read.angles:  # angles need no fit (building one is ~0.07 ms)
+        fit = SkeletonFit(model)
+    return fitted_hand(model, read, fit)
 
 
 def _fit_of(model: HandModel, fit: SkeletonFit) -> SkeletonFit:
