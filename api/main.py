@@ -13,9 +13,11 @@
 ``metrics``
     :class:`api.metrics.Metrics` (register more with ``metrics.gauge`` / ``metrics.add``).
 ``engines``
-    :class:`api.engine_pool.EnginePool`, or None (sessions in this process).
+    :class:`api.engine.pool.EnginePool`, or :class:`api.engine.sessions.LocalEngines`
+    (sessions in this process).
 ``bulk``
-    :class:`api.bulk.BulkPool`, or :class:`api.bulk.LocalBulk` (this process's threads).
+    :class:`api.bulk.pool.BulkPool`, or :class:`api.bulk.pool.LocalBulk` (this
+    process's threads).
 
 Routers never touch ``app.state`` directly: they use the dependencies of
 :mod:`api.deps`.
@@ -31,16 +33,19 @@ from typing import Any
 from fastapi import APIRouter, Depends, FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 from pydantic.json_schema import models_json_schema
 from starlette.concurrency import run_in_threadpool
+from starlette.routing import Route
 
-from api.bulk import BulkPool, LocalBulk
-from api.engine_pool import EnginePool
+from api.bulk.pool import BulkPool, LocalBulk
+from api.engine.pool import EnginePool
+from api.engine.sessions import LocalEngines
 from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware, InternalErrorMiddleware
 from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
-from api.routers import V1_ROUTERS, health
+from api.routers import V1_ROUTERS, health, sessions
 from api.schemas.frames import FrameIn, ValidateRequest
 from api.schemas.objects import ObjectCreate
 from api.schemas.sessions import SessionCreate
@@ -50,7 +55,7 @@ from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog, SqliteStore
 from service.warmup import warm_up
 
-__all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app"]
+__all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app", "frames_route"]
 
 VERSION = "0.1.0"
 API_PREFIX = "/v1"
@@ -80,7 +85,7 @@ def _load(app: FastAPI) -> None:
     app.state.objects.load()
     sessions = app.state.sessions = SessionStore(settings.session_ttl_s, settings.max_sessions)
     workers = settings.engine_worker_count
-    app.state.engines = None
+    app.state.engines = LocalEngines()
     app.state.bulk = LocalBulk()
     # the workers start (and compile) alongside this process's own warm-up
     if workers:
@@ -91,8 +96,7 @@ def _load(app: FastAPI) -> None:
         app.state.bulk = BulkPool(settings.bulk_workers, timeout_s=settings.engine_timeout_s)
     compiled = warm_up()  # the engine's kernels, before the first client frame
     for pool in (app.state.engines, app.state.bulk):
-        if pool is not None:
-            pool.wait_ready()
+        pool.wait_ready()
     log.info(
         "cgahand ready: %d objects, %d hands, store %s, kernels ready in %.2f s, "
         "%d engine workers, %d bulk workers",
@@ -160,29 +164,17 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     return doc
 
 
-def create_app(settings: Settings | None = None) -> FastAPI:
-    """Build the application for the given settings (read from the environment if None).
+def frames_route() -> Route:
+    """The route of :func:`api.routers.sessions.post_frame` as :func:`create_app`
+    mounts it (``POST /v1/sessions/{session_id}/frames``): the fast path's."""
+    for route in sessions.router.routes:
+        if isinstance(route, APIRoute) and route.endpoint is sessions.post_frame:
+            return Route(API_PREFIX + route.path, route.endpoint, methods=sorted(route.methods))
+    raise LookupError("the sessions router has no route of post_frame")
 
-    Nothing is opened here: the store is opened and the catalogs are loaded by the
-    lifespan (uvicorn's startup, or entering ``TestClient(app)``).
-    """
-    settings = settings or Settings()
-    app = FastAPI(
-        title="cgahand",
-        version=VERSION,
-        description=_DESCRIPTION,
-        lifespan=_lifespan,
-        openapi_tags=[
-            {"name": "frames"},
-            {"name": "sessions"},
-            {"name": "objects"},
-            {"name": "hands"},
-            {"name": "health"},
-        ],
-    )
-    app.state.settings = settings
+
+def _metrics(app: FastAPI) -> Metrics:
     metrics = Metrics()
-    app.state.metrics = metrics
     metrics.gauge(
         "cgahand_objects",
         "Objects in the catalog (demo objects included).",
@@ -194,16 +186,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lambda: _count(app, "hands"),
     )
     metrics.gauge("cgahand_sessions", "Live sessions.", lambda: _count(app, "sessions"))
+    return metrics
 
-    install_problem_handlers(app)
+
+def _mount_routers(app: FastAPI) -> None:
     app.include_router(health.router)
     v1 = APIRouter(prefix=API_PREFIX, dependencies=[Depends(require_api_key)])
     for router in V1_ROUTERS:
         v1.include_router(router)
     app.include_router(v1)
 
-    # innermost: inside the API key, the body limit, CORS and the metrics
-    app.add_middleware(FramePostFastPath, sessions=lambda: getattr(app.state, "sessions", None))
+
+def _add_middleware(app: FastAPI, settings: Settings) -> None:
+    """From the innermost out (each ``add_middleware`` wraps what came before)."""
+    # inside the API key, the body limit, CORS and the metrics
+    app.add_middleware(
+        FramePostFastPath,
+        sessions=lambda: getattr(app.state, "sessions", None),
+        route=frames_route(),
+    )
     # a bug anywhere inside is a 500 problem on a connection that stays usable, with
     # the CORS headers and counted by the metrics
     app.add_middleware(InternalErrorMiddleware)
@@ -226,7 +227,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
     app.add_middleware(
         MetricsMiddleware,
-        metrics=metrics,
+        metrics=app.state.metrics,
         templates=lambda: [
             *app.openapi().get("paths", {}),
             app.openapi_url,
@@ -234,5 +235,32 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             app.redoc_url,
         ],
     )
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the application for the given settings (read from the environment if None).
+
+    Nothing is opened here: the store is opened and the catalogs are loaded by the
+    lifespan (uvicorn's startup, or entering ``TestClient(app)``).
+    """
+    settings = settings or Settings()
+    app = FastAPI(
+        title="cgahand",
+        version=VERSION,
+        description=_DESCRIPTION,
+        lifespan=_lifespan,
+        openapi_tags=[
+            {"name": "frames"},
+            {"name": "sessions"},
+            {"name": "objects"},
+            {"name": "hands"},
+            {"name": "health"},
+        ],
+    )
+    app.state.settings = settings
+    app.state.metrics = _metrics(app)
+    install_problem_handlers(app)
+    _mount_routers(app)
+    _add_middleware(app, settings)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
