@@ -10,7 +10,9 @@ function-level ones included (a lazy import is a dependency all the same). The r
 * no private name (``_name``) is imported from another module, and a private module
   (``_layout``) only by the modules of its own package;
 * a router (``api/routers/*``) is imported by the app that mounts it (``api.main``)
-  and its own package only: what two entry points share lives in a module of its own.
+  and its own package only: what two entry points share lives in a module of its own;
+* no module of the three packages over :data:`MAX_MODULE_LINES` lines, no function of
+  ``cga/`` or ``service/`` over :data:`MAX_FUNCTION_LINES` (a longer one is split).
 
 Violations that ``api/`` still has would be listed in :data:`API_ALLOWANCES`, each by
 importer, imported module and name: any other violation fails, and an allowance that
@@ -31,6 +33,8 @@ PACKAGES = ("cga", "service", "api")
 #: edge that closes it, with the name "cycle"): none left.
 API_ALLOWANCES: set[tuple[str, str, str]] = set()
 _ROUTERS = "api.routers"
+MAX_MODULE_LINES = 600
+MAX_FUNCTION_LINES = 60
 _MOUNTS_ROUTERS = ("api.main", _ROUTERS)
 
 
@@ -175,3 +179,39 @@ def test_the_checks_see_what_they_look_for(tmp_path):
     assert _private_module("service.collision.spheres") is None
     assert _cycle_edges({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == {("c", "a")}
     assert _cycle_edges({"a": {"b"}, "b": {"c"}, "c": set()}) == set()
+
+
+def _long_functions(path: Path) -> list[tuple[str, int]]:
+    """The functions (methods and nested ones included) of ``path`` over
+    :data:`MAX_FUNCTION_LINES`, from ``def`` to the last line (the docstring counted,
+    decorators not)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            if (n := node.end_lineno - node.lineno + 1) > MAX_FUNCTION_LINES:
+                out.append((node.name, n))
+    return out
+
+
+def test_modules_and_functions_stay_short():
+    long_modules = {
+        name: n
+        for name, path in MODULES.items()
+        if (n := path.read_text().count("\n")) > MAX_MODULE_LINES
+    }
+    assert long_modules == {}
+    long_functions = {
+        name: found
+        for name, path in MODULES.items()
+        if name.split(".")[0] in ("cga", "service") and (found := _long_functions(path))
+    }
+    assert long_functions == {}
+
+
+def test_the_length_check_counts_what_it_should(tmp_path):
+    body = "\n".join(f"    x{i} = {i}" for i in range(MAX_FUNCTION_LINES - 1))
+    path = tmp_path / "m.py"
+    path.write_text(f"@decorator\ndef short():\n{body}\n")
+    assert _long_functions(path) == []
+    path.write_text(f"@decorator\ndef long():\n{body}\n    x = 0\n")
+    assert _long_functions(path) == [("long", MAX_FUNCTION_LINES + 1)]

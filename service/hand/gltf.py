@@ -342,14 +342,9 @@ def load_gltf(
     skin_joints, ibm = _skin(doc, buffers, skin, joints, weights, len(world))
     rest, w_file = _rest_skin(world[skin_joints] @ ibm, pos, joints, weights)
     remap, node_of = _webxr_joints(doc, skin_joints, parent)
-    nv = len(pos)
-    dense = np.zeros((nv, NUM_JOINTS))
-    np.add.at(dense, (np.repeat(np.arange(nv), 4), remap[joints].ravel()), w_file.ravel())
-    w4, order = _four_largest(dense)
+    w4, order, trimmed = _joint_weights(remap[joints], w_file)
     bind, _scale = orthonormalize(np.array([world[node_of[j]] for j in range(NUM_JOINTS)]))
     label_map = np.array(JOINT_LABEL, dtype=np.int64)
-    trimmed = np.zeros_like(dense)
-    np.put_along_axis(trimmed, order, w4, axis=1)
     # a name from the file loses its control characters; one given must have none
     default_name = _CONTROL.sub("", str(doc["nodes"][node_i].get("name") or "")).strip()
     return HandModel(
@@ -365,6 +360,21 @@ def load_gltf(
         vertex_labels=label_map[order[:, 0]],
         joint_radius=_joint_radius(rest, bind, order[:, 0]),
     )
+
+
+def _joint_weights(
+    joints: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each vertex's four largest weights over the 25 WebXR joints (``joints``: the
+    file's four joints per vertex as WebXR indices), their joints, and the dense
+    ``(n, 25)`` weights kept to those four."""
+    nv = len(joints)
+    dense = np.zeros((nv, NUM_JOINTS))
+    np.add.at(dense, (np.repeat(np.arange(nv), 4), joints.ravel()), weights.ravel())
+    w4, order = _four_largest(dense)
+    trimmed = np.zeros_like(dense)
+    np.put_along_axis(trimmed, order, w4, axis=1)
+    return w4, order, trimmed
 
 
 def _check_name(name: str | None) -> None:
