@@ -3,7 +3,8 @@
 Each is a :class:`api.workers.protocol.Request` (``Request[T]``: answered with a
 ``T``); the worker's :class:`api.engine.worker.EngineHandler` has one method for each.
 Models travel once per worker (:class:`AddModel`), kept under a key the pool chose;
-sessions name them by key.
+sessions name them by key. The worker keeps a model no session uses for the next
+session (within a budget), until the pool says the API freed it (:class:`DropModel`).
 """
 
 from __future__ import annotations
@@ -16,7 +17,15 @@ import numpy as np
 from api.workers.protocol import Request
 from service.thresholds import Thresholds
 
-__all__ = ["AddModel", "CreateSession", "DropSession", "FrameReply", "GetSummary", "RunFrame"]
+__all__ = [
+    "AddModel",
+    "CreateSession",
+    "DropModel",
+    "DropSession",
+    "FrameReply",
+    "GetSummary",
+    "RunFrame",
+]
 
 
 @dataclass(frozen=True)
@@ -80,7 +89,15 @@ class GetSummary(Request[dict]):
 
 @dataclass(frozen=True)
 class DropSession(Request[list[str]]):
-    """Forget ``session``; answered with the keys of the models no session uses any
-    more, which the worker dropped too."""
+    """Forget ``session``; answered with the keys of the models the worker dropped
+    (unused ones beyond its budget, oldest first)."""
 
     session: str
+
+
+@dataclass(frozen=True)
+class DropModel(Request[list[str]]):
+    """The API freed the model ``key``: drop it now if no session uses it, else once
+    none does; answered with the keys dropped now."""
+
+    key: str

@@ -4,7 +4,9 @@ A new session goes to the ready worker with the fewest sessions and stays there 
 state never moves); each of its frames is sent to that worker and answered with the
 result's JSON, which the API sends on as it is (:class:`RemoteSession`). The catalogs'
 prepared hands and objects are sent once per worker (:class:`~api.engine.messages.AddModel`,
-keyed by the pool), and the worker drops them once no session of it uses them.
+keyed by the pool); the worker keeps them for its next sessions (within a budget,
+:data:`api.engine.worker.KEEP_UNUSED_BYTES`) until the API frees them (a hand or object
+deleted: :class:`~api.engine.messages.DropModel`, sent when the model is collected).
 
 Faults:
 
@@ -30,7 +32,14 @@ import uuid
 import weakref
 from collections.abc import Callable, Iterator, Mapping, Sequence
 
-from api.engine.messages import AddModel, CreateSession, DropSession, GetSummary, RunFrame
+from api.engine.messages import (
+    AddModel,
+    CreateSession,
+    DropModel,
+    DropSession,
+    GetSummary,
+    RunFrame,
+)
 from api.engine.sessions import EngineLost, EngineSession, EngineTimeout, LocalEngines
 from api.engine.worker import engine_main
 from api.workers.pool import NoWorker, PooledWorkers, WorkerPool
@@ -151,6 +160,8 @@ class EnginePool(PooledWorkers):
             key = self._keys.get(model)
             if key is None:
                 key = self._keys[model] = uuid.uuid4().hex
+                # the API freed it (deleted, its sessions gone): the workers drop it too
+                weakref.finalize(model, self._drops.put, ("model", key)).atexit = False
             return key
 
     def _send_model(self, worker: WorkerProcess, model: PreparedHand | ObjectModel) -> str:
@@ -202,17 +213,25 @@ class EnginePool(PooledWorkers):
         with self._lock:
             worker.load -= 1
         if worker.alive:
-            self._drops.put((worker, sid))
+            self._drops.put(("session", worker, sid))
 
     def _drop_loop(self) -> None:
         while (item := self._drops.get()) is not None:
-            worker, sid = item
-            with worker.admin:
-                try:
-                    unused = worker.call(DropSession(sid))
-                except WorkerStopped:  # the worker is gone, and the session with it
-                    continue
-                worker.models.difference_update(unused)
+            if item[0] == "session":
+                self._tell(item[1], DropSession(item[2]))
+            else:  # a model the API freed: every worker holding it
+                for worker in list(self.pool.workers):
+                    if item[1] in worker.models:
+                        self._tell(worker, DropModel(item[1]))
+
+    @staticmethod
+    def _tell(worker: WorkerProcess, request: DropSession | DropModel) -> None:
+        with worker.admin:
+            try:
+                dropped = worker.call(request)
+            except (WorkerStopped, WorkerStalled):  # gone (or going), its models with it
+                return
+            worker.models.difference_update(dropped)
 
     def close(self) -> None:
         """Stop every worker."""

@@ -3,6 +3,7 @@ exactly as sessions in the API process."""
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import pickle
@@ -26,7 +27,7 @@ from numba.core.registry import CPUDispatcher
 from starlette.websockets import WebSocketDisconnect
 
 import cga
-from api.engine.messages import AddModel, CreateSession, RunFrame
+from api.engine.messages import AddModel, CreateSession, DropModel, DropSession, RunFrame
 from api.engine.worker import EngineHandler
 from api.main import create_app
 from service.hand import JOINT_NAMES, default_hand
@@ -107,8 +108,30 @@ def test_sessions_spread_over_the_workers_and_free_them(clients):
     for sid in sids:
         pooled.delete(f"/v1/sessions/{sid}")
     assert [w.load for w in pool.workers] == [0, 0]
-    # models no session uses any more are dropped by the workers
-    assert _wait(lambda: all(not w.models for w in pool.workers))
+    # the workers keep the models for their next sessions: nothing is sent again
+    held = [set(w.models) for w in pool.workers]
+    assert all(held)
+    pooled.delete(f"/v1/sessions/{new_session(pooled)}")
+    assert [set(w.models) for w in pool.workers] == held
+
+
+def test_a_deleted_object_leaves_the_workers(clients):
+    """An object the API frees (deleted, its sessions gone) is dropped by the workers
+    that held it."""
+    _, pooled = clients
+    pool = _pool(pooled)
+    body = {"name": "box", "primitive": {"type": "box", "extents": [0.04] * 3}}
+    created = pooled.post("/v1/objects", json=body)
+    assert created.status_code == 201, created.text
+    box = created.json()["id"]
+    before = [set(w.models) for w in pool.workers]
+    sid = new_session(pooled, [{"object_id": box, "pose": SPHERE[0]["pose"]}])
+    worker = pooled.app.state.sessions.get(sid).engine.worker
+    assert _wait(lambda: len(worker.models) > len(before[pool.workers.index(worker)]))
+    pooled.delete(f"/v1/sessions/{sid}")
+    assert pooled.delete(f"/v1/objects/{box}").status_code == 204
+    gc.collect()
+    assert _wait(lambda: [set(w.models) for w in pool.workers] == before)
 
 
 def test_engine_errors_come_back_as_problems(clients):
@@ -182,6 +205,38 @@ def test_a_worker_prepares_an_object_when_it_receives_it(monkeypatch):
         reply = handler(RunFrame("s", frame))
     assert json.loads(reply.json)["contacts"] and reply.frames == 3
     assert len(built) == 1
+
+
+def test_a_worker_keeps_unused_models_within_its_budget_and_drops_freed_ones():
+    """Models no session uses stay for the next session, the least recently used
+    dropped beyond the budget; one the API freed goes once no session uses it."""
+    blobs = {"h": pickle.dumps(prepare_hand(default_hand("right")))}
+    for i in range(3):
+        sphere = from_primitive({"type": "sphere", "radius": 0.03}, object_id=f"s{i}")
+        blobs[f"o{i}"] = pickle.dumps(sphere)
+    handler = EngineHandler(keep_unused_bytes=sum(len(blobs[k]) for k in ("h", "o0", "o1")))
+
+    def session(sid: str, *objects: str) -> None:
+        for key in ("h", *objects):
+            if key not in handler.models:
+                handler(AddModel(key, blobs[key]))
+        placed = tuple((key, np.eye(4)) for key in objects)
+        handler(CreateSession(sid, "h", placed, "cga", Thresholds()))
+
+    session("a", "o0")
+    assert handler(DropSession("a")) == []  # within the budget: kept
+    session("b", "o1")
+    assert handler(DropSession("b")) == []
+    assert set(handler.models) == {"h", "o0", "o1"}
+    session("c", "o2")
+    assert handler(DropSession("c")) == ["o0"]  # over the budget: the oldest unused
+    assert handler(DropModel("o1")) == ["o1"]  # freed and unused: at once
+    session("d")
+    assert handler(DropModel("h")) == []  # freed, but session d uses it
+    assert "h" in handler.models
+    assert handler(DropSession("d")) == ["h"]
+    assert set(handler.models) == {"o2"}
+    assert handler(DropSession("d")) == [] and handler(DropModel("h")) == []  # gone already
 
 
 def _kernel_signatures() -> int:
