@@ -11,7 +11,8 @@ are :class:`service.pipeline.Session` objects in the API process
 
 What crosses the pipe (:mod:`api.engine.messages`): the catalogs' prepared hands and
 objects once per worker (pickled, each as its model, and prepared again as it is
-unpickled; a worker keeps one while one of its sessions uses it), the session's settings
+unpickled; a worker keeps one for its next sessions, within a budget, until the API
+frees it), the session's settings
 at creation, then per frame the validated frame as a plain dict one way and the result
 as JSON bytes the other. Engine errors (``InvalidInput``, ``NotFound``) come back as
 themselves; anything else is logged by the worker and raised here as a ``RuntimeError``.
