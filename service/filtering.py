@@ -58,7 +58,7 @@ import numpy as np
 from service.errors import InvalidInput
 from service.hand.joint_frames import palm_frame
 from service.hand.joints import NUM_JOINTS, WRIST
-from service.hand.transforms import invert_rigid
+from service.hand.transforms import invert_rigid, rotation_quaternions
 from service.jit import kernel
 from service.thresholds import Thresholds
 
@@ -261,32 +261,6 @@ def _rows(x: np.ndarray, width: int) -> np.ndarray:
 
 
 @kernel
-def _quaternions(m):
-    """Unit quaternions ``(N, 4)`` ``[x, y, z, w]`` of rotation matrices ``(N, 3, 3)``
-    (Shepperd's method, as :func:`cga.matrix_to_quaternion`, without its rotation
-    check: the engine's poses are rigid, and a 1e-6 drift must not stop a frame)."""
-    n = m.shape[0]
-    out = np.empty((n, 4))
-    for i in range(n):
-        m00, m01, m02 = m[i, 0, 0], m[i, 0, 1], m[i, 0, 2]
-        m10, m11, m12 = m[i, 1, 0], m[i, 1, 1], m[i, 1, 2]
-        m20, m21, m22 = m[i, 2, 0], m[i, 2, 1], m[i, 2, 2]
-        tr = m00 + m11 + m22
-        if tr >= m00 and tr >= m11 and tr >= m22:
-            q = (m21 - m12, m02 - m20, m10 - m01, 1.0 + tr)
-        elif m00 >= m11 and m00 >= m22:
-            q = (1.0 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12)
-        elif m11 >= m22:
-            q = (m01 + m10, 1.0 - m00 + m11 - m22, m12 + m21, m02 - m20)
-        else:
-            q = (m02 + m20, m12 + m21, 1.0 - m00 - m11 + m22, m10 - m01)
-        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        for k in range(4):
-            out[i, k] = q[k] / norm
-    return out
-
-
-@kernel
 def _compose(positions, orientations):
     """Joint poses ``(25, 4, 4)`` from the palm (row 0) and the joints relative to it
     (rows 1–25): positions ``(26, 3)``, unit quaternions ``(26, 4)``."""
@@ -413,7 +387,7 @@ def filter_hand(
     """
     parts = _decompose(np.asarray(poses, dtype=np.float64), handedness)
     positions = np.ascontiguousarray(parts[:, :3, 3])
-    orientations = _quaternions(np.ascontiguousarray(parts[:, :3, :3]))
+    orientations = rotation_quaternions(np.ascontiguousarray(parts[:, :3, :3]))
     if state is None or timestamp_ms - state.timestamp_ms > restart_ms:
         zero = np.zeros((NUM_JOINTS + 1, 3))
         fresh = HandFilterState(float(timestamp_ms), positions, orientations, zero, zero)

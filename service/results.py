@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import cga
 from service.hand.joints import FINGERS
+from service.hand.transforms import rotation_quaternions
 from service.rules import GraspPair, RulesResult
 
 __all__ = [
@@ -98,7 +98,7 @@ def frame_dict(result: FrameResult) -> dict:
 def pose_dict(matrix: np.ndarray) -> dict[str, list[float]]:
     """``{"position": [x, y, z], "orientation": [x, y, z, w]}`` of a rigid matrix."""
     matrix = np.asarray(matrix, dtype=np.float64)
-    q = cga.matrix_to_quaternion(matrix[:3, :3])
+    q = rotation_quaternions(np.ascontiguousarray(matrix[None, :3, :3]))[0]
     return {"position": [float(x) for x in matrix[:3, 3]], "orientation": [float(x) for x in q]}
 
 

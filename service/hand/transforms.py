@@ -33,6 +33,7 @@ __all__ = [
     "quaternion_to_matrix",
     "rigid_parts",
     "rigidity",
+    "rotation_quaternions",
     "transform_points",
 ]
 
@@ -67,6 +68,34 @@ def matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
     """
     q = cga.matrix_to_quaternion(np.asarray(m, dtype=np.float64)[..., :3, :3])
     return np.where(q[..., 3:] < 0, -q, q)
+
+
+@kernel
+def rotation_quaternions(m):
+    """Unit quaternions ``(N, 4)`` ``[x, y, z, w]`` of rotation matrices ``(N, 3, 3)``
+    (contiguous float64): :func:`cga.matrix_to_quaternion`'s numbers (Shepperd's method,
+    the candidate of the largest of ``m00, m11, m22, trace``, the first on a tie),
+    without its rotation check (the engine's poses are rigid: a 1e-6 drift must not
+    stop a frame) and without its array overhead (about 0.15 ms a call for one pose)."""
+    n = m.shape[0]
+    out = np.empty((n, 4))
+    for i in range(n):
+        m00, m01, m02 = m[i, 0, 0], m[i, 0, 1], m[i, 0, 2]
+        m10, m11, m12 = m[i, 1, 0], m[i, 1, 1], m[i, 1, 2]
+        m20, m21, m22 = m[i, 2, 0], m[i, 2, 1], m[i, 2, 2]
+        tr = m00 + m11 + m22
+        if m00 >= m11 and m00 >= m22 and m00 >= tr:
+            q = (1 + m00 - m11 - m22, m01 + m10, m02 + m20, m21 - m12)
+        elif m11 >= m22 and m11 >= tr:
+            q = (m01 + m10, 1 - m00 + m11 - m22, m12 + m21, m02 - m20)
+        elif m22 >= tr:
+            q = (m02 + m20, m12 + m21, 1 - m00 - m11 + m22, m10 - m01)
+        else:
+            q = (m21 - m12, m02 - m20, m10 - m01, 1 + tr)
+        norm = np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        for k in range(4):
+            out[i, k] = q[k] / norm
+    return out
 
 
 def pose_matrix(position: np.ndarray, orientation: np.ndarray) -> np.ndarray:

@@ -255,10 +255,11 @@ def test_the_warm_up_compiles_the_filter_for_the_session_path():
     """A session's first frames find the filter's kernels compiled: filtering after
     ``service.warmup.warm_up`` adds no signature."""
     from service import filtering
+    from service.hand.transforms import rotation_quaternions
     from service.warmup import warm_up
 
     warm_up()
-    kernels = [filtering._quaternions, filtering._vectors_kernel,
+    kernels = [rotation_quaternions, filtering._vectors_kernel,
                filtering._rotations_kernel, filtering._compose]  # fmt: skip
     before = [list(k.signatures) for k in kernels]
     assert all(before)

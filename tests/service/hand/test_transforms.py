@@ -2,12 +2,13 @@
 
 import numpy as np
 import pytest
-from numpy.testing import assert_array_equal
+from numpy.testing import assert_allclose, assert_array_equal
 from scipy.spatial.transform import Rotation
 
+import cga
 from service.errors import InvalidInput
 from service.hand import transforms
-from service.hand.transforms import is_rigid, rigid_parts, rigidity
+from service.hand.transforms import is_rigid, rigid_parts, rigidity, rotation_quaternions
 
 
 def _rigid(rng) -> np.ndarray:
@@ -76,3 +77,21 @@ def test_rigid_parts_splits_a_checked_matrix(rng):
     nearly = m.copy()
     nearly[3, 0] = 0.5e-6  # within the tolerance
     rigid_parts(nearly)
+
+
+def test_rotation_quaternions_are_cgas_bit_for_bit_and_scipys_rotation():
+    """The kernel gives cga.matrix_to_quaternion's numbers exactly (random rotations,
+    their float32 roundings, and the exact quarter and half turns where Shepperd's
+    candidates tie), each the rotation scipy reads from the matrix."""
+    quarter = [
+        Rotation.from_euler(axis, angle, degrees=True).as_matrix()
+        for axis in "xyz"
+        for angle in (45, 90, 135, 180, 270, -90)
+    ]
+    random = Rotation.random(2000, random_state=7).as_matrix()
+    for m in (np.array([np.eye(3), *quarter]), random, random.astype(np.float32).astype(float)):
+        q = rotation_quaternions(np.ascontiguousarray(m))
+        assert_array_equal(q, np.array([cga.matrix_to_quaternion(r) for r in m]))
+        expected = Rotation.from_matrix(m).as_quat()
+        sign = np.sign(np.sum(q * expected, axis=1, keepdims=True))
+        assert_allclose(q, sign * expected, atol=1e-6)
