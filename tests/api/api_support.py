@@ -24,7 +24,14 @@ with warnings.catch_warnings():
     warnings.filterwarnings("ignore", message=".*httpx2", category=Warning)
     from fastapi.testclient import TestClient
 
-__all__ = ["HAND_GLB", "TestClient", "assert_problem", "make_settings", "running"]
+__all__ = [
+    "HAND_GLB",
+    "TestClient",
+    "assert_problem",
+    "eventually",
+    "make_settings",
+    "running",
+]
 
 HAND_GLB = Path(__file__).resolve().parents[1] / "data" / "webxr-generic-hand" / "right.glb"
 
@@ -59,6 +66,17 @@ def assert_problem(response, status: int, *, contains: str | None = None) -> dic
 
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def eventually(predicate, timeout: float = 10.0, interval: float = 0.02) -> bool:
+    """Whether ``predicate()`` becomes true within ``timeout`` seconds (what a worker
+    or a background thread does, seen from a test)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()
 
 
 def free_port() -> int:

@@ -9,12 +9,11 @@ import os
 import pickle
 import signal
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from api_support import TestClient, assert_problem, make_settings
+from api_support import TestClient, assert_problem, eventually, make_settings
 from frames_support import (
     GRASP_ANGLES,
     SPHERE,
@@ -53,15 +52,6 @@ def clients(tmp_path_factory) -> tuple[TestClient, TestClient]:
 
 def _pool(client):
     return client.app.state.engines
-
-
-def _wait(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.02)
-    return predicate()
 
 
 def test_sessions_in_workers_give_the_same_results_and_summary(clients):
@@ -127,11 +117,11 @@ def test_a_deleted_object_leaves_the_workers(clients):
     before = [set(w.models) for w in pool.workers]
     sid = new_session(pooled, [{"object_id": box, "pose": SPHERE[0]["pose"]}])
     worker = pooled.app.state.sessions.get(sid).engine.worker
-    assert _wait(lambda: len(worker.models) > len(before[pool.workers.index(worker)]))
+    assert eventually(lambda: len(worker.models) > len(before[pool.workers.index(worker)]))
     pooled.delete(f"/v1/sessions/{sid}")
     assert pooled.delete(f"/v1/objects/{box}").status_code == 204
     gc.collect()
-    assert _wait(lambda: [set(w.models) for w in pool.workers] == before)
+    assert eventually(lambda: [set(w.models) for w in pool.workers] == before)
 
 
 def test_engine_errors_come_back_as_problems(clients):
@@ -165,7 +155,7 @@ def test_a_stopped_worker_loses_its_sessions_and_is_started_again(clients):
     assert closed.value.code == 4404 and "engine worker stopped" in closed.value.reason
     assert pooled.delete(f"/v1/sessions/{sid}").status_code == 204
     fresh = new_session(pooled)  # the stopped worker is replaced
-    assert _wait(lambda: pool.ready_count() == 2, 60)
+    assert eventually(lambda: pool.ready_count() == 2, 60)
     assert pooled.post(f"/v1/sessions/{fresh}/frames", json=angles_frame(0.3)).is_success
     pooled.delete(f"/v1/sessions/{fresh}")
 

@@ -13,11 +13,11 @@ import json
 import os
 import signal
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from api_support import TestClient, assert_problem, make_settings
+from api_support import TestClient, assert_problem, eventually, make_settings
 from frames_support import SPHERE, angles_frame, new_session
 from starlette.websockets import WebSocketDisconnect
 
@@ -38,15 +38,6 @@ def pooled(tmp_path_factory) -> Iterator[TestClient]:
         yield client
 
 
-def _wait(predicate: Callable[[], bool], timeout: float = 60.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.05)
-    return predicate()
-
-
 def _engines(client):
     return client.app.state.engines
 
@@ -58,11 +49,13 @@ def _worker_of(client, sid: str):
 @pytest.fixture
 def healthy(pooled) -> Iterator[TestClient]:
     """Both workers ready and no session before and after the test."""
-    assert _wait(lambda: _engines(pooled).ready_count() == 2), "the workers did not come back"
+    ready = eventually(lambda: _engines(pooled).ready_count() == 2, 60.0)
+    assert ready, "the workers did not come back"
     yield pooled
     for entry in list(pooled.app.state.sessions):
         pooled.delete(f"/v1/sessions/{entry.id}")
-    assert _wait(lambda: _engines(pooled).ready_count() == 2), "the workers did not come back"
+    ready = eventually(lambda: _engines(pooled).ready_count() == 2, 60.0)
+    assert ready, "the workers did not come back"
 
 
 @contextlib.contextmanager
@@ -91,7 +84,7 @@ def test_a_killed_workers_sessions_leave_the_store_and_the_cap_at_once(healthy):
     assert _worker_of(healthy, b) is not victim  # one on each worker
     assert_problem(healthy.post("/v1/sessions", json={"objects": SPHERE}), 503)  # the cap is 2
     os.kill(victim.pid, signal.SIGKILL)
-    assert _wait(lambda: _sessions_gauge(healthy) == "cgahand_sessions 1", 5.0)
+    assert eventually(lambda: _sessions_gauge(healthy) == "cgahand_sessions 1", 5.0)
     c = new_session(healthy)  # the freed place, on the live worker (the other restarts)
     assert _worker_of(healthy, c) is _worker_of(healthy, b)
     r = healthy.post(f"/v1/sessions/{a}/frames", json=angles_frame(0.3))
@@ -118,7 +111,7 @@ def test_a_stopped_worker_answers_503_and_is_restarted(healthy):
         assert healthy.post(f"/v1/sessions/{other}/frames", json=angles_frame(0.2)).is_success
     r = healthy.post(f"/v1/sessions/{sid}/frames", json=angles_frame(0.2))
     assert_problem(r, 404, contains="engine worker stopped")  # the session went with it
-    assert _wait(lambda: _engines(healthy).ready_count() == 2)
+    assert eventually(lambda: _engines(healthy).ready_count() == 2, 60.0)
     assert worker not in _engines(healthy).workers  # replaced
 
 
@@ -153,7 +146,7 @@ def test_readyz_is_503_while_no_worker_can_take_work(healthy):
     engines = _engines(healthy)
     with stopped(*(w.pid for w in engines.workers)):
         # idle workers are pinged: both are found stalled, killed and restarted
-        assert _wait(lambda: healthy.get("/readyz").status_code == 503, 10.0)
+        assert eventually(lambda: healthy.get("/readyz").status_code == 503, 10.0)
         body = assert_problem(healthy.get("/readyz"), 503, contains="no engine worker")
         assert body["instance"] == "/readyz"
         r = healthy.post("/v1/sessions", json={"objects": SPHERE})
@@ -162,6 +155,6 @@ def test_readyz_is_503_while_no_worker_can_take_work(healthy):
             assert int(r.headers["retry-after"]) >= 1
         else:
             assert r.status_code == 201
-    assert _wait(lambda: healthy.get("/readyz").status_code == 200)  # one is back
-    assert _wait(lambda: healthy.get("/readyz").json()["engine_workers"]["ready"] == 2)
+    assert eventually(lambda: healthy.get("/readyz").status_code == 200, 60.0)  # one is back
+    assert eventually(lambda: healthy.get("/readyz").json()["engine_workers"]["ready"] == 2, 60.0)
     assert healthy.get("/readyz").json()["engine_workers"] == {"ready": 2, "total": 2}
