@@ -77,7 +77,7 @@ def validate_frame(
     hand : mapping
         The frame's ``hand`` (see :func:`service.hand.reader.read_hand`).
     objects : sequence of PlacedObject
-    method : {"cga", "dqs", "lbs", "rigid"}
+    method : {"cga", "cor", "dqs", "lbs", "rigid"}
     thresholds : Thresholds, optional
     fit : SkeletonFit, optional
         A fit of the model to reuse over calls with one tracked hand (it holds one

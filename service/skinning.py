@@ -13,12 +13,20 @@ moves each vertex by a blend of the motions of its (up to four) joints:
     dual quaternion blending (Kavan et al. 2008) with per-vertex hemisphere alignment
     to the dominant joint.
 ``cga``
-    the paper's motor blending, eq. 31, in the relative form
+    the default, the paper's motor blending, eq. 31, in the relative form
     ``M_v = M_r · exp(Σ wᵢ log(M_r⁻¹ Mᵢ))`` (``r`` the vertex's dominant joint). The
     literal world-space form of eq. 31, ``exp(Σ wᵢ log Mᵢ)``, is not invariant to a
     global motion of the hand: it drifts by millimetres once the hand is rotated and
     breaks when a rotation passes 180° (the log's branch jumps). It is kept as
     ``cga-world`` so that the tests can show it failing; do not use it.
+``cor``
+    the joints' rotations blended as rotors about each vertex's optimised centre of
+    rotation (Le & Hodgins 2016, :mod:`service.centres`), precomputed once per model.
+    It keeps ``cga``'s volume, roundness under twist and invariance, and halves the
+    outward bulge of a bent joint (on the two-bone tube at 90°, 8.5 % of the radius
+    against ``cga``'s 13.9 %), but not below 3 %: the centre's translation is the
+    linear blend of its joints' motions, which pushes it outward by about
+    ``t |p* − joint| sin θ`` — not the default.
 
 Eqs. 32–33 of the paper print a *sum of exponentials*; that is not eq. 31 (and not a
 motor). This module follows eq. 31. Relative rotations of more than 180° between the
@@ -36,15 +44,18 @@ from typing import Final
 import numpy as np
 
 import cga
+from service.centres import carry_centres, centre_blend_kernel, rotation_centres
 from service.errors import InvalidInput
 from service.hand.joints import NUM_JOINTS
 from service.hand.model import HandModel
 from service.hand.transforms import invert_rigid
 from service.jit import kernel
 
-__all__ = ["METHODS", "Skinner", "inverse_binds", "joint_motions", "skin"]
+__all__ = ["DEFAULT_METHOD", "METHODS", "Skinner", "inverse_binds", "joint_motions", "skin"]
 
-METHODS: Final = ("cga", "dqs", "lbs", "rigid", "cga-world")
+METHODS: Final = ("cga", "cor", "dqs", "lbs", "rigid", "cga-world")
+#: The method of a frame that names none.
+DEFAULT_METHOD: Final = "cga"
 
 
 def joint_motions(
@@ -144,11 +155,16 @@ class Skinner:
         self.vertex_pair_weights = np.zeros((nv, width))
         self.vertex_pairs[vertex, slot] = pair
         self.vertex_pair_weights[vertex, slot] = summed
+        # cor: each vertex's centre of rotation (NaN: it follows its dominant joint)
+        self.weights = np.ascontiguousarray(w, dtype=np.float64)
+        self.weight_joints = np.ascontiguousarray(j, dtype=np.int64)
+        self.centres = rotation_centres(v, model.faces, self.weights, self.weight_joints)
 
     def for_rest(self, model: HandModel) -> Skinner:
         """The Skinner of ``model``, a model with this one's faces, weights and joints and
         other rest vertices (a model fitted to a tracked skeleton): this one's tables
-        with the new rest skin, no rebuild.
+        with the new rest skin, no rebuild; the centres of rotation are carried with
+        their vertices (:func:`service.centres.carry_centres`), not computed again.
 
         Raises
         ------
@@ -169,10 +185,18 @@ class Skinner:
         out.model = model
         v = np.asarray(model.vertices, dtype=np.float64)
         out.rest_t, out.rest = np.ascontiguousarray(v.T), np.ascontiguousarray(v)
+        out.centres = carry_centres(
+            self.centres, self.rest, out.rest, self.dominant, mine.bind, model.bind
+        )
         return out
 
-    def skin(self, motions: np.ndarray, method: str = "cga") -> np.ndarray:
+    def skin(self, motions: np.ndarray, method: str = DEFAULT_METHOD) -> np.ndarray:
         """Skinned vertices ``(V, 3)`` for joint motions ``(25, 4, 4)`` or ``(25, 32)``."""
+        if method == "cor":
+            mats = np.ascontiguousarray(_as_matrices(motions), dtype=np.float64)
+            return centre_blend_kernel(
+                mats, self.rest, self.centres, self.dominant, self.weights, self.weight_joints
+            )
         if method == "lbs":
             out = self._lbs(_as_matrices(motions))
         elif method == "cga":
@@ -184,7 +208,7 @@ class Skinner:
         elif method == "cga-world":
             out = self._cga_world(_as_motors(motions))
         else:
-            choices = list(METHODS[:4])
+            choices = list(METHODS[:5])
             raise InvalidInput(f"expected `skinning` to be one of {choices}, got {method!r}")
         return np.ascontiguousarray(out.T)
 
@@ -345,7 +369,7 @@ def _blend_kernel(mats, xi, rest, dominant, pairs, weights):
     return out
 
 
-def skin(model: HandModel, joint_motors: np.ndarray, method: str = "cga") -> np.ndarray:
+def skin(model: HandModel, joint_motors: np.ndarray, method: str = DEFAULT_METHOD) -> np.ndarray:
     """Skin the whole hand in one call (a one-off: see the notes).
 
     Parameters
@@ -354,7 +378,7 @@ def skin(model: HandModel, joint_motors: np.ndarray, method: str = "cga") -> np.
     joint_motors : (25, 4, 4) or (25, 32) float64
         ``M_j = Pose_j · B_j⁻¹`` as rigid matrices or CGA motors
         (see :func:`joint_motions`).
-    method : {"cga", "dqs", "lbs", "rigid", "cga-world"}
+    method : {"cor", "cga", "dqs", "lbs", "rigid", "cga-world"}
 
     Returns
     -------
@@ -363,7 +387,8 @@ def skin(model: HandModel, joint_motors: np.ndarray, method: str = "cga") -> np.
 
     Notes
     -----
-    Builds the model's :class:`Skinner` (about 0.7 ms for the built-in hand): to skin
+    Builds the model's :class:`Skinner` (about 30 ms for the built-in hand, most of it
+    the centres of rotation): to skin
     frame after frame, keep one (a :class:`~service.prepared.PreparedHand` holds it).
     """
     return Skinner(model).skin(joint_motors, method)

@@ -57,7 +57,7 @@ def parse_object_pose(value: object, where: str) -> np.ndarray:
 def check_method(method: str) -> str:
     """``method`` if it is a skinning method clients may ask for."""
     if method not in METHODS:
-        raise InvalidInput(f"expected `skinning` to be one of {list(METHODS[:4])}, got {method!r}")
+        raise InvalidInput(f"expected `skinning` to be one of {list(METHODS[:5])}, got {method!r}")
     return method
 
 

@@ -57,10 +57,10 @@ def warm_up() -> float:
     Runs the demo frame (contacts, depths, near segments and both ID buffers; its wrist
     given as a matrix, which compiles the kernel that makes tracked matrices exactly
     rigid) and the same pose as tracked joint poses (``position`` + ``orientation``: the
-    quaternion kernel), fits the hand to a tracked hand of another size
-    (:class:`service.hand.fit.SkeletonFit`) and runs two frames of a session's pose
-    filter, so that a server's first client frame does not pay for compilation. Safe
-    to call more than once.
+    quaternion kernel; skinned with ``cor``, the other blend's kernel), fits the hand
+    to a tracked hand of another size (:class:`service.hand.fit.SkeletonFit`) and runs
+    two frames of a session's pose filter, so that a server's first client frame does
+    not pay for compilation. Safe to call more than once.
     """
     t0 = time.perf_counter()
     frame = demo_frame()
@@ -77,7 +77,7 @@ def warm_up() -> float:
         name: {"position": p[:3, 3].tolist(), "orientation": q.tolist()}
         for name, p, q in zip(JOINT_NAMES, poses, quaternions, strict=True)
     }
-    validate_frame(model, {"handedness": "right", "joints": joints}, placed)
+    validate_frame(model, {"handedness": "right", "joints": joints}, placed, "cor")
     SkeletonFit(model).update(model.scaled(1.05).bind, np.ones(len(model.bind), dtype=bool))
     poses, state = model.bind, None  # the filter's first frame passes through, the second
     for t in (0.0, 11.0):

@@ -60,12 +60,13 @@ __all__ = [
 
 #: Most objects one session or frame may carry.
 MAX_FRAME_OBJECTS = 64
-SKINNING_METHODS = ("cga", "dqs", "lbs", "rigid")
+SKINNING_METHODS = ("cga", "cor", "dqs", "lbs", "rigid")
 
 Skinning = Annotated[
-    Literal["cga", "dqs", "lbs", "rigid"],
+    Literal["cga", "cor", "dqs", "lbs", "rigid"],
     Field(
-        description="skinning method: `cga` (the paper's motor blending, default), `dqs` "
+        description="skinning method: `cga` (the paper's motor blending, default), `cor` "
+        "(rotations blended about optimised centres of rotation: less bulge), `dqs` "
         "(dual quaternions), `lbs` (linear blend), `rigid` (each vertex follows one joint)"
     ),
 ]

@@ -1,4 +1,5 @@
-"""The skinning comparison of the paper's Figs. 3–5: no blending, LBS and CGA side by side.
+"""The skinning comparison of the paper's Figs. 3–5: no blending, LBS and CGA side by side,
+and CGA's rotations about optimised centres of rotation (``cor``) beside them.
 
 Rows are bend angles, columns methods. The subject is a finger-like tube on three
 joints (both inner joints bent) or the built-in hand with every finger's PIP and DIP
@@ -21,7 +22,12 @@ from service.skinning import joint_motions, skin
 
 __all__ = ["METHOD_TITLES", "render_skinning", "skinned_subject"]
 
-METHOD_TITLES = {"rigid": "no blending", "lbs": "linear blending", "cga": "CGA motor blending"}
+METHOD_TITLES = {
+    "rigid": "no blending",
+    "lbs": "linear blending",
+    "cga": "CGA motor blending",
+    "cor": "CGA, centres of rotation",
+}
 _FINGER_JOINTS = (0.0, 0.045, 0.07)
 
 
@@ -67,7 +73,7 @@ def render_skinning(
     out: str | Path,
     subject: str = "finger",
     angles: tuple[float, ...] = (90.0, 120.0),
-    methods: tuple[str, ...] = ("rigid", "lbs", "cga"),
+    methods: tuple[str, ...] = ("rigid", "lbs", "cga", "cor"),
 ) -> Path:
     """Render the comparison grid to a PNG and return its path."""
     fig, axes = figure_axes(len(angles), len(methods), size=3.6)

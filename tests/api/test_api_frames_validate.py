@@ -226,3 +226,13 @@ def test_a_captured_hand_is_fitted_to_its_skeleton(client, data_dir):
     assert fit["refitted"] is True and fit["bones"] == 24
     assert fit["residual_mm"] < 0.01 and fit["fingertip_mm"] < 0.01
     assert set(fit["fingertips_mm"]) == {"thumb", "index", "middle", "ring", "pinky"}
+
+
+def test_skinning_about_centres_of_rotation_is_selectable(client):
+    """``cor`` is accepted and gives the example grasp the verdict of the default."""
+    r = client.post("/v1/validate", json=grasp(skinning="cor"))
+    assert r.status_code == 200, r.text
+    body, default = r.json(), client.post("/v1/validate", json=grasp()).json()
+    assert body["valid"] is True and body["gesture"]["label"] == default["gesture"]["label"]
+    assert {c["finger"] for c in body["contacts"]} == {c["finger"] for c in default["contacts"]}
+    assert_problem(client.post("/v1/validate", json=grasp(skinning="corr")), 422)

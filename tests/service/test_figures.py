@@ -17,12 +17,13 @@ def test_skinning_figure_is_a_png_with_distinct_panels(subject, tmp_path):
     out = render_skinning(tmp_path / "skinning.png", subject=subject)
     image = mpimg.imread(out)
     assert image.shape[0] > 400 and image.shape[1] > 600
-    h, w = image.shape[0] // 2, image.shape[1] // 3
+    h, w = image.shape[0] // 2, image.shape[1] // 4  # rigid, lbs, cga, cor
     panels = [
-        image[r * h : (r + 1) * h, c * w : (c + 1) * w, :3] for r in range(2) for c in range(3)
+        image[r * h : (r + 1) * h, c * w : (c + 1) * w, :3] for r in range(2) for c in range(4)
     ]
     assert all(p.std() > 0.02 for p in panels)  # something is drawn in every panel
     assert np.abs(panels[1] - panels[2]).mean() > 1e-3  # lbs and cga differ
+    assert np.abs(panels[1] - panels[3]).mean() > 1e-3  # lbs and cor differ
 
 
 def test_finger_subject_bends_both_joints():

@@ -116,7 +116,7 @@ def _finger_motions(rng) -> np.ndarray:
     return motions
 
 
-@pytest.mark.parametrize("method", ["cga", "dqs", "lbs"])
+@pytest.mark.parametrize("method", ["cga", "cor", "dqs", "lbs"])
 def test_invariant_to_global_motion_on_a_three_bone_finger(finger, method, rng):
     for _ in range(10):
         m = _finger_motions(rng)
@@ -157,7 +157,7 @@ def test_literal_world_space_form_is_not_invariant(rng):
     )
 
 
-@pytest.mark.parametrize("method", ["cga", "dqs", "lbs", "rigid"])
+@pytest.mark.parametrize("method", ["cga", "cor", "dqs", "lbs", "rigid"])
 def test_bind_pose_gives_the_rest_skin(method):
     hand = default_hand("left")
     out = skin(hand, joint_motions(hand, hand.bind), method)
@@ -169,7 +169,7 @@ def test_motors_and_matrices_give_the_same_skin():
 
     hand = default_hand("right")
     m = joint_motions(hand, angles_to_poses(hand, load_preset("fist")["angles"]))
-    for method in ("cga", "dqs", "lbs"):
+    for method in ("cga", "cor", "dqs", "lbs"):
         assert_allclose(
             skin(hand, cga.matrix4_to_motor(m), method), skin(hand, m, method), atol=1e-12
         )
@@ -304,7 +304,7 @@ def test_a_fitted_model_shares_its_bases_skinning_tables():
     shared = base.for_rest(fitted)
     assert shared.vertex_pairs is base.vertex_pairs  # the tables, not rebuilt
     motions = joint_motions(fitted, angles_to_poses(fitted, load_preset("grasp")["angles"]))
-    for method in ("cga", "dqs", "lbs", "rigid"):
+    for method in ("cga", "dqs", "lbs", "rigid"):  # cor: carried centres, test_skinning_cor
         assert_allclose(shared.skin(motions, method), Skinner(fitted).skin(motions, method),
                         atol=1e-15, rtol=0)  # fmt: skip
     with pytest.raises(InvalidInput, match="weights"):
