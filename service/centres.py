@@ -28,13 +28,24 @@ dominant joint's (a rotor and its negative are one rotation): the rotation is
 blended as the motors' rotation parts are, the translation is the linear blend of the
 motions applied to the one point that the weight similarity puts inside the limb.
 
+On the two-bone tube (radius r, weights ramped over ±r) that halves the outward bulge
+of ``cga`` (1.139 → 1.085 of the radius at 90°, 1.167 → 1.063 at 120°) and keeps the
+outer side round (≥ 0.993 r), but does not remove it: the linear blend moves a centre
+``p*`` at ``|p* − joint|`` from the joint off the bent axis, outward, by about
+``t (1 − t)``-weighted chords, ``≈ min(t, 1 − t) |p* − joint| sin θ``, and the ring
+turned about it follows. The volume stays within 1.1 % (0.989 at 120°).
+
 The centres are part of the skinning tables (:class:`~service.skinning.Skinner`),
 built once per model. A model fitted to a tracked skeleton keeps its base model's
 weights and moves its rest skin: :func:`carry_centres` moves each centre with its
 vertex (the vertex's displacement, the offset to the centre turned by the dominant
 joint's change of bind), which costs microseconds where a recomputation costs the
-precompute again (tens of milliseconds per refit); the two agree to a fraction of a
-millimetre on the fitted hands of the tests.
+precompute again (15 ms per refit for the built-in hand, against a refit's 0.45 ms);
+the skins agree to 0.17 mm for a hand fitted 7 % larger (0.5 mm at 20 %).
+
+The precompute visits, for each vertex, only the triangles that have both joints of
+one of its blending pairs (every other triangle adds exactly zero): the O(V·F) sum
+in 15 ms for the built-in hand, 0.2 s at 9,079 vertices.
 """
 
 from __future__ import annotations
@@ -86,47 +97,69 @@ def rotation_centres(
     dense = np.zeros((len(v), NUM_JOINTS))
     np.add.at(dense, (np.arange(len(v))[:, None], j), w)
     tri_w = np.ascontiguousarray(dense[f].mean(axis=1))  # (F, 25)
+    start, members = _pair_triangles(tri_w)
     floor = 1e-12 * float(area.sum())
-    return _centres_kernel(w, j, centroid, area, tri_w, 1.0 / (sigma * sigma), floor)
+    return _centres_kernel(
+        w, j, centroid, area, tri_w, start, members, 1.0 / (sigma * sigma), floor
+    )
+
+
+def _pair_triangles(tri_w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For every joint pair ``a < b`` (key ``25 a + b``), the triangles whose mean weights
+    have both: ``members[start[key]:start[key + 1]]`` (CSR, ``(626,)`` and ``(E,)``).
+    A triangle outside all of a vertex's pairs' lists adds nothing to its sums."""
+    a, b = np.triu_indices(NUM_JOINTS, 1)
+    has = tri_w > 0.0
+    both = has[:, a] & has[:, b]  # (F, 300)
+    pair, tri = np.nonzero(both.T)  # by pair, then by triangle
+    counts = np.zeros(NUM_JOINTS * NUM_JOINTS, dtype=np.int64)
+    counts[a * NUM_JOINTS + b] = np.bincount(pair, minlength=len(a))
+    start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return start, np.ascontiguousarray(tri, dtype=np.int64)
 
 
 @kernel
-def _centres_kernel(weights, joints, centroid, area, tri_w, inv_s2, floor):
-    """Centres ``(V, 3)`` (NaN: none): the O(V·F) sum of the module notes over the
-    vertices that blend, the pairs of their nonzero influences, every triangle."""
+def _centres_kernel(weights, joints, centroid, area, tri_w, start, members, inv_s2, floor):
+    """Centres ``(V, 3)`` (NaN: none): the sum of the module notes over the vertices
+    that blend, the pairs of their nonzero influences and the triangles that have both
+    joints of one of those pairs (``start``, ``members``: :func:`_pair_triangles`)."""
     nv, nk = weights.shape
     out = np.full((nv, 3), np.nan)
     ja = np.empty(nk * nk, dtype=np.int64)
     jb = np.empty(nk * nk, dtype=np.int64)
-    wab = np.empty(nk * nk)
     wa = np.empty(nk * nk)
     wb = np.empty(nk * nk)
+    seen = np.full(centroid.shape[0], -1)
     for v in range(nv):
-        n = 0  # the vertex's pairs j < k of nonzero influences
+        n = 0  # the vertex's pairs a < b of nonzero influences (by joint index)
         for a in range(nk):
             for b in range(a + 1, nk):
                 if weights[v, a] > 0.0 and weights[v, b] > 0.0:
-                    ja[n], jb[n] = joints[v, a], joints[v, b]
-                    wa[n], wb[n] = weights[v, a], weights[v, b]
-                    wab[n] = weights[v, a] * weights[v, b]
+                    lo, hi = min(joints[v, a], joints[v, b]), max(joints[v, a], joints[v, b])
+                    wa[n] = weights[v, a] if joints[v, a] == lo else weights[v, b]
+                    wb[n] = weights[v, b] if joints[v, a] == lo else weights[v, a]
+                    ja[n], jb[n] = lo, hi
                     n += 1
-        if n == 0:
-            continue
         s0 = s1 = s2 = den = 0.0
-        for t in range(centroid.shape[0]):
-            s = 0.0
-            for p in range(n):
-                qa, qb = tri_w[t, ja[p]], tri_w[t, jb[p]]
-                if qa > 0.0 and qb > 0.0:
-                    d = wa[p] * qb - wb[p] * qa
-                    s += 2.0 * wab[p] * qa * qb * np.exp(-d * d * inv_s2)  # j≠k: both orders
-            if s > 0.0:
+        for p in range(n):
+            key = ja[p] * NUM_JOINTS + jb[p]
+            for e in range(start[key], start[key + 1]):
+                t = members[e]
+                if seen[t] == v:
+                    continue
+                seen[t] = v
+                s = 0.0
+                for r in range(n):
+                    qa, qb = tri_w[t, ja[r]], tri_w[t, jb[r]]
+                    if qa > 0.0 and qb > 0.0:
+                        d = wa[r] * qb - wb[r] * qa  # j≠k: both orders, hence the 2
+                        s += 2.0 * wa[r] * wb[r] * qa * qb * np.exp(-d * d * inv_s2)
                 s *= area[t]
                 den += s
                 s0 += s * centroid[t, 0]
                 s1 += s * centroid[t, 1]
                 s2 += s * centroid[t, 2]
-        if den > floor:
+        if n > 0 and den > floor:
             out[v, 0], out[v, 1], out[v, 2] = s0 / den, s1 / den, s2 / den
     return out
 
@@ -143,9 +176,25 @@ def carry_centres(
     (both ``(V, 3)``) and bind pose from ``bind`` to ``new_bind`` (both ``(25, 4, 4)``),
     same weights: ``p' = v' + C_r (p − v)``, ``C_r`` the rotation of the dominant joint's
     ``bind'_r · bind_r⁻¹`` (see the module notes). NaN rows stay NaN."""
-    change = new_bind[:, :3, :3] @ np.swapaxes(bind[:, :3, :3], 1, 2)  # (25, 3, 3)
-    offset = centres - rest
-    return new_rest + np.einsum("vab,vb->va", change[dominant], offset)
+    change = np.ascontiguousarray(new_bind[:, :3, :3] @ np.swapaxes(bind[:, :3, :3], 1, 2))
+    return _carry_centres_kernel(
+        np.ascontiguousarray(centres), np.ascontiguousarray(rest),
+        np.ascontiguousarray(new_rest, dtype=np.float64), dominant, change,
+    )  # fmt: skip
+
+
+@kernel
+def _carry_centres_kernel(centres, rest, new_rest, dominant, change):
+    """``new_rest + change[dominant] @ (centres − rest)`` row by row, ``(V, 3)``."""
+    out = np.empty(centres.shape)
+    for v in range(centres.shape[0]):
+        c = change[dominant[v]]
+        d0 = centres[v, 0] - rest[v, 0]
+        d1 = centres[v, 1] - rest[v, 1]
+        d2 = centres[v, 2] - rest[v, 2]
+        for i in range(3):
+            out[v, i] = new_rest[v, i] + c[i, 0] * d0 + c[i, 1] * d1 + c[i, 2] * d2
+    return out
 
 
 @kernel

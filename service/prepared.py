@@ -1,20 +1,23 @@
 """What the engine prepares once per hand model and per object, held explicitly.
 
 A frame needs, besides the joint poses, tables derived from the hand model that cost
-far more to build than to use: the skinning tables (:class:`~service.skinning.Skinner`),
-the inverse bind matrices, the rest skeleton's bone offsets (forward kinematics), the
-collision tables of the hand's mesh (:class:`~service.collision.hand.HandTables`) and
-the ID buffers' face arrays (:class:`~service.gesture.recognition.GestureArrays`). A
-:class:`PreparedHand` holds them; it is built once per model (:func:`prepare_hand`,
-about 6 ms for the built-in hand), owned by whoever owns the model (a catalog, a
-caller) and handed to :func:`~service.pipeline.validate_frame` and
+far more to build than to use: the skinning tables (:class:`~service.skinning.Skinner`,
+with every vertex's centre of rotation for ``cor``), the inverse bind matrices, the
+rest skeleton's bone offsets (forward kinematics), the collision tables of the hand's
+mesh (:class:`~service.collision.hand.HandTables`) and the ID buffers' face arrays
+(:class:`~service.gesture.recognition.GestureArrays`). A :class:`PreparedHand` holds
+them; it is built once per model (:func:`prepare_hand`, about 25 ms for the built-in
+hand, 15 of them the centres of rotation), owned by whoever owns the model (a catalog,
+a caller) and handed to :func:`~service.pipeline.validate_frame` and
 :class:`~service.pipeline.Session`, which keep nothing of it anywhere else: when the
 model and the prepared hand are dropped, they are freed.
 
 A model fitted to a tracked skeleton (:class:`~service.hand.fit.SkeletonFit`) has its
 base model's faces, labels and weights and another rest skin and bind pose:
 :meth:`PreparedHand.fitted` shares the base's tables and builds only what differs (the
-rest skin in the skinning tables, the inverse binds, the bone offsets; about 0.05 ms).
+rest skin in the skinning tables, with the centres of rotation carried along
+(:func:`service.centres.carry_centres`), the inverse binds, the bone offsets; about
+0.06 ms).
 
 A prepared hand pickles as its model (and its base, for a fitted one) and is prepared
 again where it is unpickled, as an object model prepares its collision structures: the

@@ -114,7 +114,9 @@ class Skinner:
     (P ≈ 60 for the built-in hand), not 4 V, and exponentials only for the vertices
     that blend; both steps are compiled loops (:data:`~service.jit.kernel`) with the
     closed forms of :func:`cga.rigid_log_coordinates` and
-    :func:`cga.apply_exp_coordinates_soa`.
+    :func:`cga.apply_exp_coordinates_soa`. ``cor`` uses each vertex's centre of rotation
+    (``centres``, ``(V, 3)``, NaN for a vertex with one joint), computed here once, and
+    its influences, in one compiled loop (:func:`service.centres.centre_blend_kernel`).
     """
 
     def __init__(self, model: HandModel) -> None:
@@ -387,7 +389,7 @@ def skin(model: HandModel, joint_motors: np.ndarray, method: str = DEFAULT_METHO
 
     Notes
     -----
-    Builds the model's :class:`Skinner` (about 30 ms for the built-in hand, most of it
+    Builds the model's :class:`Skinner` (about 16 ms for the built-in hand, most of it
     the centres of rotation): to skin
     frame after frame, keep one (a :class:`~service.prepared.PreparedHand` holds it).
     """

@@ -25,6 +25,7 @@ from service.hand.joints import JOINT_NAMES
 from service.hand.kinematics import DEMO_GRASP, angles_to_poses
 from service.objects import from_primitive
 from service.pipeline import PlacedObject, parse_object_pose, validate_frame
+from service.prepared import prepare_hand
 
 __all__ = ["DEMO_OBJECT_ID", "DEMO_SPHERE", "DEMO_SPHERE_POSE", "demo_frame", "warm_up"]
 
@@ -58,7 +59,8 @@ def warm_up() -> float:
     given as a matrix, which compiles the kernel that makes tracked matrices exactly
     rigid) and the same pose as tracked joint poses (``position`` + ``orientation``: the
     quaternion kernel; skinned with ``cor``, the other blend's kernel), fits the hand
-    to a tracked hand of another size (:class:`service.hand.fit.SkeletonFit`) and runs
+    to a tracked hand of another size (:class:`service.hand.fit.SkeletonFit`, and the
+    fitted hand's prepared tables) and runs
     two frames of a session's pose filter, so that a server's first client frame does
     not pay for compilation. Safe to call more than once.
     """
@@ -67,19 +69,21 @@ def warm_up() -> float:
     sphere = from_primitive(DEMO_SPHERE, object_id=DEMO_OBJECT_ID)
     placed = [PlacedObject(sphere, parse_object_pose(o["pose"], "the demo sphere"))
               for o in frame["objects"]]  # fmt: skip
-    model = default_hand("right")
+    model = prepare_hand(default_hand("right"))
     hand = {**frame["hand"], "wrist": {"matrix": np.eye(4).ravel().tolist()}}
     validate_frame(model, hand, placed)
     # the same pose as tracked joints, position + orientation: the quaternion kernel
-    poses = angles_to_poses(model, DEMO_GRASP)
+    poses = angles_to_poses(model.model, DEMO_GRASP)
     quaternions = cga.matrix_to_quaternion(poses[:, :3, :3])
     joints = {
         name: {"position": p[:3, 3].tolist(), "orientation": q.tolist()}
         for name, p, q in zip(JOINT_NAMES, poses, quaternions, strict=True)
     }
     validate_frame(model, {"handedness": "right", "joints": joints}, placed, "cor")
-    SkeletonFit(model).update(model.scaled(1.05).bind, np.ones(len(model.bind), dtype=bool))
-    poses, state = model.bind, None  # the filter's first frame passes through, the second
+    fit = SkeletonFit(model.model)
+    fit.update(model.model.scaled(1.05).bind, np.ones(len(poses), dtype=bool))
+    model.fitted(fit.model)  # the fitted hand's tables: its centres of rotation carried
+    poses, state = model.model.bind, None  # the filter's first frame passes through, the second
     for t in (0.0, 11.0):
         _, state = filter_hand(state, poses, t, OneEuro(), "right", restart_ms=400.0)
     return time.perf_counter() - t0

@@ -6,7 +6,7 @@ import ast
 from pathlib import Path
 
 from api.schemas.frames import EXAMPLE_FRAME, EXAMPLE_OBJECTS
-from service.centres import centre_blend_kernel
+from service.centres import _carry_centres_kernel, centre_blend_kernel
 from service.gesture.visibility import _id_buffer
 from service.hand.builtin import default_hand
 from service.hand.fit import _fold_kernel, _report_kernel
@@ -23,6 +23,7 @@ def test_warm_up_compiles_the_frame_kernels():
     assert seconds > 0.0
     assert _id_buffer.signatures  # compiled for the engine's argument types
     assert centre_blend_kernel.signatures  # cor skinning
+    assert _carry_centres_kernel.signatures  # a fitted hand's centres
     for fit_kernel in (_fold_kernel, _report_kernel, _carry_kernel):  # a tracked hand's fit
         assert fit_kernel.signatures
     assert warm_up() < 1.0  # the second time nothing is left to compile
