@@ -1,5 +1,7 @@
 """The paper's six experiments (Figs. 8–10) reproduce: each verdict and failing rule."""
 
+import dataclasses
+
 import pytest
 
 from service.errors import NotFound
@@ -34,6 +36,19 @@ def test_scenario_verdict(sid):
         assert r.rules.reasons == []
     else:
         assert r.rules.reasons  # and it says why
+
+
+@pytest.mark.parametrize("sid", sorted(EXPECTED))
+def test_scenario_verdict_with_skinning_about_centres_of_rotation(sid):
+    """``cor`` moves the skin at the knuckles by tenths of a millimetre: the same six
+    verdicts, failing rules and touching segments as the default."""
+    s = load_scenario(sid)
+    r, default = run_scenario(dataclasses.replace(s, skinning="cor")), run_scenario(s)
+    assert (r.valid, r.gesture.label) == EXPECTED[sid]
+    assert failing_rules(r) == s.expected["failing"]
+    assert {(c.finger, c.segment) for c in r.contacts} == {
+        (c.finger, c.segment) for c in default.contacts
+    }
 
 
 def test_figure_specifics():

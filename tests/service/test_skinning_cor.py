@@ -79,11 +79,26 @@ def test_bends_keep_the_outer_side_and_volume_and_bulge_less_than_cga(
             assert cor["bulge"] <= other["bulge"]
 
 
-def test_bulge_at_90_and_120_degrees_as_measured(tube, tube_skinner):
-    """The figures of the README's table: about half of cga's outward bulge."""
-    got = [tube_artefacts(tube, tube_skinner.skin(m, "cor"), m)["bulge"]
-           for m in (_bend(tube, "z", 90), _bend(tube, "z", 120))]  # fmt: skip
-    assert_allclose(got, [1.085, 1.063], atol=0.002)
+# the README's table: bulge / collapse / volume against the moved bones, per method
+TABLE = {
+    ("z", 30): {"lbs": (1.033, 0.900, 0.993), "dqs": (1.057, 0.925, 1.000),
+                "cga": (1.058, 0.925, 1.000), "cor": (1.055, 0.928, 1.000)},
+    ("z", 90): {"lbs": (1.020, 0.500, 0.944), "dqs": (1.133, 0.697, 1.000),
+                "cga": (1.139, 0.691, 1.000), "cor": (1.085, 0.702, 0.996)},
+    ("z", 120): {"lbs": (1.010, 0.192, 0.917), "dqs": (1.156, 0.366, 1.000),
+                 "cga": (1.167, 0.366, 1.000), "cor": (1.063, 0.283, 0.989)},
+    ("x", 180): {"lbs": (1.000, 0.000, 0.778), "dqs": (1.000, 1.000, 1.000),
+                 "cga": (1.000, 1.000, 1.000), "cor": (1.000, 1.000, 1.000)},
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(TABLE))
+def test_the_artefact_table_of_every_method(tube, tube_skinner, case):
+    motions = _bend(tube, *case)
+    for method, expected in TABLE[case].items():
+        a = tube_artefacts(tube, tube_skinner.skin(motions, method), motions)
+        got = (a["bulge"], a["collapse"], a["volume"])
+        assert_allclose(got, expected, atol=0.0015, err_msg=f"{method} at {case}")
 
 
 @pytest.mark.parametrize("degrees", [90, 180])
@@ -200,3 +215,10 @@ def test_centres_without_a_blending_vertex_are_all_nan():
     w = np.zeros_like(tube.weights)
     w[:, 0] = 1.0
     assert np.isnan(rotation_centres(tube.vertices, tube.faces, w, tube.weight_joints)).all()
+
+
+def test_the_measures_read_the_rest_tube_as_the_tube(tube):
+    """At rest every ring vertex is one radius from its bone."""
+    still = np.tile(np.eye(4), (25, 1, 1))
+    a = tube_artefacts(tube, tube.vertices, still)
+    assert_allclose([a["bulge"], a["collapse"], a["outer"], a["volume"]], 1.0, atol=1e-12)
