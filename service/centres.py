@@ -28,12 +28,13 @@ dominant joint's (a rotor and its negative are one rotation): the rotation is
 blended as the motors' rotation parts are, the translation is the linear blend of the
 motions applied to the one point that the weight similarity puts inside the limb.
 
-On the two-bone tube (radius r, weights ramped over ±r) that halves the outward bulge
+On the two-bone tube (radius r, weights ramped over ±r) that cuts the outward bulge
 of ``cga`` (1.139 → 1.085 of the radius at 90°, 1.167 → 1.063 at 120°) and keeps the
 outer side round (≥ 0.993 r), but does not remove it: the linear blend moves a centre
 ``p*`` at ``|p* − joint|`` from the joint off the bent axis, outward, by about
-``t (1 − t)``-weighted chords, ``≈ min(t, 1 − t) |p* − joint| sin θ``, and the ring
-turned about it follows. The volume stays within 1.1 % (0.989 at 120°).
+``min(t, 1 − t) |p* − joint| sin θ`` (``t`` the child's weight), and the ring turned
+about it follows. No σ removes it (0.03 to 1: 1.081 to 1.128 at 90°). The volume
+stays within 1.1 % (0.989 at 120°).
 
 The centres are part of the skinning tables (:class:`~service.skinning.Skinner`),
 built once per model. A model fitted to a tracked skeleton keeps its base model's

@@ -22,11 +22,11 @@ moves each vertex by a blend of the motions of its (up to four) joints:
 ``cor``
     the joints' rotations blended as rotors about each vertex's optimised centre of
     rotation (Le & Hodgins 2016, :mod:`service.centres`), precomputed once per model.
-    It keeps ``cga``'s volume, roundness under twist and invariance, and halves the
-    outward bulge of a bent joint (on the two-bone tube at 90°, 8.5 % of the radius
-    against ``cga``'s 13.9 %), but not below 3 %: the centre's translation is the
+    It keeps ``cga``'s roundness under twist and invariance, the volume to 1.1 %, and
+    cuts the outward bulge of a bent joint (on the two-bone tube at 90°, 8.5 % of the
+    radius against ``cga``'s 13.9 %), but not below 3 %: the centre's translation is the
     linear blend of its joints' motions, which pushes it outward by about
-    ``t |p* − joint| sin θ`` — not the default.
+    ``min(t, 1 − t) |p* − joint| sin θ`` — not the default.
 
 Eqs. 32–33 of the paper print a *sum of exponentials*; that is not eq. 31 (and not a
 motor). This module follows eq. 31. Relative rotations of more than 180° between the
