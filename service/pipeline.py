@@ -72,7 +72,7 @@ def validate_frame(
     ----------
     model : PreparedHand or HandModel
         The hand, prepared (:func:`~service.prepared.prepare_hand`); a bare model is
-        prepared for this call (about 6 ms for the built-in hand, counted in the
+        prepared for this call (about 25 ms for the built-in hand, counted in the
         result's ``timing_ms.total``).
     hand : mapping
         The frame's ``hand`` (see :func:`service.hand.reader.read_hand`).

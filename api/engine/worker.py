@@ -7,7 +7,7 @@ prepare themselves again as they are unpickled, as they were in the API process)
 a session's first frame builds and compiles nothing.
 
 A model no session uses any more is kept for the next session (preparing a hand
-again costs about 6 ms), the least recently used dropped first beyond
+again costs about 25 ms), the least recently used dropped first beyond
 :data:`KEEP_UNUSED_BYTES` of their pickles; one the API freed (a hand or object
 deleted) is dropped as soon as no session uses it.
 """

@@ -7,7 +7,7 @@ once their transaction committed. :meth:`load` rebuilds the uploads from the sto
 and the collision structures; hands through the glTF importer). Whether uploaded or
 loaded, an object in the catalog is prepared (:attr:`service.objects.ObjectModel.collision`)
 and a hand is held as its :class:`service.prepared.PreparedHand` (built once, about
-6 ms): no frame, validation or session builds anything for either, and deleting an
+25 ms): no frame, validation or session builds anything for either, and deleting an
 upload drops the catalog's only reference to it (it is freed once the sessions using
 it are gone). A stored row that no longer loads is skipped and reported in
 :attr:`load_errors` rather than keeping the service from starting.
