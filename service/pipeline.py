@@ -72,12 +72,12 @@ def validate_frame(
     ----------
     model : PreparedHand or HandModel
         The hand, prepared (:func:`~service.prepared.prepare_hand`); a bare model is
-        prepared for this call (about 6 ms for the built-in hand, counted in the
+        prepared for this call (about 25 ms for the built-in hand, counted in the
         result's ``timing_ms.total``).
     hand : mapping
         The frame's ``hand`` (see :func:`service.hand.reader.read_hand`).
     objects : sequence of PlacedObject
-    method : {"cga", "dqs", "lbs", "rigid"}
+    method : {"cga", "cor", "dqs", "lbs", "rigid"}
     thresholds : Thresholds, optional
     fit : SkeletonFit, optional
         A fit of the model to reuse over calls with one tracked hand (it holds one
