@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip
 
-.PHONY: serve test bench lint clean
+.PHONY: serve test test-servers bench lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -26,11 +26,15 @@ $(VENV)/.installed-bench: pyproject.toml | $(BIN)/python
 serve: $(VENV)/.installed-run
 	$(BIN)/cgahand serve
 
-test: $(VENV)/.installed-test
+# redis-server and PostgreSQL, which the tests start, installed when missing
+test-servers:
+	@scripts/test-servers.sh
+
+test: $(VENV)/.installed-test test-servers
 	$(BIN)/ruff check cga service api tests bench examples
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-bench: $(VENV)/.installed-bench
+bench: $(VENV)/.installed-bench test-servers
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 lint: $(VENV)/.installed-test

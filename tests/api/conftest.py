@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 from api_support import HAND_GLB, TestClient, make_settings
+from servers_support import PostgresServer, RedisServer, missing_servers
 
 from api.main import create_app
 from api.settings import Settings
@@ -47,3 +48,36 @@ def client(client_factory) -> TestClient:
 @pytest.fixture(scope="session")
 def hand_glb() -> bytes:
     return HAND_GLB.read_bytes()
+
+
+@pytest.fixture(scope="session")
+def postgres_server() -> Iterator[PostgresServer]:
+    """One PostgreSQL cluster for the run (:class:`servers_support.PostgresServer`)."""
+    server = _started(PostgresServer)
+    yield server
+    server.close()
+
+
+@pytest.fixture
+def database_url(postgres_server: PostgresServer) -> str:
+    """An empty PostgreSQL database of its own for one test."""
+    return postgres_server.new_database()
+
+
+@pytest.fixture
+def redis_server() -> Iterator[RedisServer]:
+    """A Redis server of one test's own (tests restart it), append-only file on."""
+    server = _started(RedisServer)
+    yield server
+    server.close()
+
+
+def _started(kind):
+    missing = missing_servers()
+    if missing:
+        pytest.fail(
+            f"the tests need {', '.join(missing)}: `make test` installs them "
+            "(scripts/test-servers.sh)",
+            pytrace=False,
+        )
+    return kind()
