@@ -18,7 +18,7 @@ def _serve(args: argparse.Namespace) -> int:
     from api.connections import timed_http_protocol
     from api.main import create_app
     from api.settings import Settings, describe_error
-    from api.stores import SqliteStore, StoreError
+    from api.stores import StoreError, open_store
 
     overrides = {k: v for k, v in (("host", args.host), ("port", args.port)) if v is not None}
     try:
@@ -27,7 +27,7 @@ def _serve(args: argparse.Namespace) -> int:
         print(describe_error(exc), file=sys.stderr)
         return 2
     try:  # fail here, with one clear line, rather than in uvicorn's lifespan
-        SqliteStore(settings.database_path).close()
+        open_store(settings).close()
     except StoreError as exc:
         print(f"cgahand: {exc}", file=sys.stderr)
         return 1

@@ -5,7 +5,8 @@
 ``settings``
     :class:`api.settings.Settings`.
 ``store``
-    :class:`api.stores.SqliteStore` (``settings.database_path``).
+    :class:`api.stores.SqliteStore` (``settings.database_path``), or
+    :class:`api.stores.postgres.PostgresStore` (``settings.database_url`` set).
 ``objects``
     :class:`api.stores.ObjectCatalog`: demo objects + uploads, preprocessed.
 ``hands``
@@ -44,7 +45,7 @@ from api.engine.sessions import LocalEngines
 from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware, InternalErrorMiddleware
-from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
+from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers, problem_response
 from api.routers import V1_ROUTERS, health, sessions
 from api.schemas.frames import FrameIn, ValidateRequest
 from api.schemas.objects import ObjectCreate
@@ -52,7 +53,7 @@ from api.schemas.sessions import SessionCreate
 from api.security import ApiKeyMiddleware, install_key_redaction, require_api_key
 from api.sessions import SessionStore
 from api.settings import Settings
-from api.stores import HandCatalog, ObjectCatalog, SqliteStore
+from api.stores import HandCatalog, ObjectCatalog, StoreUnavailable, open_store, store_label
 from service.warmup import warm_up
 
 __all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app", "frames_route"]
@@ -77,7 +78,7 @@ Errors are `application/problem+json` (RFC 9457). When `CGAHAND_API_KEY` is set,
 
 def _load(app: FastAPI) -> None:
     settings: Settings = app.state.settings
-    store = SqliteStore(settings.database_path)
+    store = open_store(settings)
     app.state.store = store
     app.state.objects = ObjectCatalog(store, settings.max_triangles)
     app.state.hands = HandCatalog(store)
@@ -102,7 +103,7 @@ def _load(app: FastAPI) -> None:
         "%d engine workers, %d bulk workers",
         len(app.state.objects),
         len(app.state.hands),
-        settings.database_path,
+        store_label(settings),
         compiled,
         workers,
         settings.bulk_workers,
@@ -237,6 +238,14 @@ def _add_middleware(app: FastAPI, settings: Settings) -> None:
     )
 
 
+async def _on_store_unavailable(request, exc: StoreUnavailable):
+    """The catalog's database went away mid-request: 503, try again shortly."""
+    log.warning("%s", exc)
+    return problem_response(
+        503, str(exc), slug="store-unavailable", headers={"Retry-After": "1"}
+    )
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application for the given settings (read from the environment if None).
 
@@ -260,6 +269,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.metrics = _metrics(app)
     install_problem_handlers(app)
+    app.add_exception_handler(StoreUnavailable, _on_store_unavailable)
     _mount_routers(app)
     _add_middleware(app, settings)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

@@ -157,7 +157,7 @@ def _run_local(
     from api.schemas.frames import frames_handedness
     from api.schemas.sessions import ReplayHeader
     from api.settings import Settings
-    from api.stores import HandCatalog, ObjectCatalog, SqliteStore
+    from api.stores import HandCatalog, ObjectCatalog, SqliteStore, StoreError, open_store
     from service.errors import EngineError
     from service.pipeline import Session
     from service.scenarios import place_object
@@ -178,7 +178,13 @@ def _run_local(
         raise ReplayError(f"invalid settings: {exc}") from None
     config = Settings()
     path = config.database_path
-    store = SqliteStore(path if path.is_file() else ":memory:")
+    if config.database_url is not None:
+        try:
+            store = open_store(config)
+        except StoreError as exc:
+            raise ReplayError(str(exc)) from None
+    else:
+        store = SqliteStore(path if path.is_file() else ":memory:")
     try:
         hands, objects = HandCatalog(store), ObjectCatalog(store, config.max_triangles)
         hands.load()

@@ -27,6 +27,10 @@ class Settings(BaseSettings):
         Bind address of ``cgahand serve`` (``0.0.0.0`` in the container image).
     data_dir : Path
         Directory of the SQLite store (``cgahand.sqlite3``); created if missing.
+    database_url : str or None
+        Unset (default): the catalog in SQLite under ``data_dir``. ``postgresql://…``:
+        the catalog in that PostgreSQL database (psycopg 3), shared by every replica;
+        its schema is created or checked at start.
     max_body_bytes : int
         Largest accepted HTTP request body (default 16 MiB); larger ones get a 413
         before they are read.
@@ -71,6 +75,7 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", min_length=1)
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Path("data")
+    database_url: str | None = None
     max_body_bytes: int = Field(16 * MiB, ge=1024, le=1024 * MiB)
     max_triangles: int = Field(500_000, ge=1, le=50_000_000)
     max_replay_frames: int = Field(100_000, ge=1)
@@ -100,6 +105,25 @@ class Settings(BaseSettings):
             secret = value.get_secret_value()
             if secret != secret.strip() or any(ch.isspace() for ch in secret):
                 raise ValueError("the API key must not contain whitespace")
+        return value
+
+    @field_validator("database_url", mode="before")
+    @classmethod
+    def _blank_url_is_unset(cls, value: object) -> object:
+        if isinstance(value, str) and not value.strip():
+            return None
+        return value
+
+    @field_validator("database_url")
+    @classmethod
+    def _postgres_url(cls, value: str | None) -> str | None:
+        if value is not None:
+            scheme = value.split("://", 1)[0].lower() if "://" in value else ""
+            if scheme not in ("postgresql", "postgres"):
+                raise ValueError(
+                    "expected a postgresql://user:password@host:port/database URL, "
+                    f"got one with scheme {scheme or 'none'!r}"
+                )
         return value
 
     @field_validator("log_level")

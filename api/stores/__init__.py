@@ -1,4 +1,5 @@
-"""Persistence: the SQLite store and the in-memory catalogs over it."""
+"""Persistence: the stores (SQLite embedded, PostgreSQL shared) and the in-memory
+catalogs over them."""
 
 from api.stores.catalog import (
     DEMO_OBJECTS,
@@ -7,7 +8,9 @@ from api.stores.catalog import (
     ObjectCatalog,
     ObjectEntry,
 )
-from api.stores.sqlite import SqliteStore, StoredHand, StoredObject, StoreError
+from api.stores.opening import open_store, store_label
+from api.stores.records import StoredHand, StoredObject, StoreError, StoreUnavailable
+from api.stores.sqlite import SqliteStore
 
 __all__ = [
     "DEMO_OBJECTS",
@@ -17,6 +20,9 @@ __all__ = [
     "ObjectEntry",
     "SqliteStore",
     "StoreError",
+    "StoreUnavailable",
     "StoredHand",
     "StoredObject",
+    "open_store",
+    "store_label",
 ]

@@ -1,4 +1,4 @@
-"""In-memory catalogs of objects and hands over the SQLite store.
+"""In-memory catalogs of objects and hands over the store (SQLite or PostgreSQL).
 
 A catalog holds every usable model, prepared, in memory: built-ins (the demo
 objects, the built-in hands) made at start, uploads persisted first and cached only
@@ -11,6 +11,14 @@ and a hand is held as its :class:`service.prepared.PreparedHand` (built once, ab
 upload drops the catalog's only reference to it (it is freed once the sessions using
 it are gone). A stored row that no longer loads is skipped and reported in
 :attr:`load_errors` rather than keeping the service from starting.
+
+Over a shared store (PostgreSQL, :attr:`store.shared`), other replicas upload and
+delete too, so the catalog keeps no list of its own for long: an id it does not hold
+is looked up in the store by id and prepared then (once per replica), an upload it
+holds is checked to be still stored before it is used (one query by primary key; a
+built-in never is), and a listing reconciles with the store's ids. An upload through
+one replica is thus usable through every other at once, and a deletion through one
+is a 404 through every other at once; a session created before keeps its models.
 
 ``app.state.objects`` and ``app.state.hands`` are the two catalogs; engine code asks
 them for what it runs with (``objects.model(id)``, ``hands.hand(id)``,
@@ -29,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from api.stores.sqlite import SqliteStore, StoredHand, StoredObject, StoreError, now_iso
+from api.stores.records import StoredHand, StoredObject, StoreError, now_iso
 from service.errors import Conflict, InvalidInput, NotFound
 from service.hand import HandModel, default_hand, load_gltf
 from service.objects import CleaningReport, ObjectModel, from_mesh, from_primitive
@@ -84,7 +92,7 @@ def _cleaning_dict(report: CleaningReport) -> dict[str, int]:
 class _Catalog:
     kind = "item"
 
-    def __init__(self, store: SqliteStore) -> None:
+    def __init__(self, store) -> None:
         self.store = store
         self._entries: dict = {}
         self._lock = threading.Lock()
@@ -97,15 +105,45 @@ class _Catalog:
 
     def get(self, item_id: str):
         """The entry for ``item_id``; :class:`NotFound` naming it otherwise."""
-        try:
-            return self._entries[item_id]
-        except KeyError:
-            raise NotFound(
-                f"no {self.kind} with id {item_id!r} (GET /v1/{self.kind}s lists them)"
-            ) from None
+        entry = self._entries.get(item_id)
+        if self.store.shared and (entry is None or not entry.builtin):
+            entry = self._current(item_id, entry)
+        if entry is None:
+            raise NotFound(f"no {self.kind} with id {item_id!r} (GET /v1/{self.kind}s lists them)")
+        return entry
+
+    def _current(self, item_id: str, entry):
+        """Over a shared store: ``entry`` if it is still stored, else what the store has
+        under ``item_id`` now (prepared and kept), else None."""
+        if entry is not None:
+            if self.store.exists(self.kind, item_id):
+                return entry
+            with self._lock:
+                self._entries.pop(item_id, None)  # deleted through another replica
+            return None
+        fetched = self._fetch(item_id)
+        if fetched is not None:
+            self._put(item_id, fetched)
+        return fetched
+
+    def _fetch(self, item_id: str):
+        """The entry of the stored row ``item_id``, prepared; None if there is none or
+        it no longer loads (logged)."""
+        raise NotImplementedError
 
     def entries(self) -> list:
-        """Built-ins first, then uploads, oldest first."""
+        """Built-ins first, then uploads, oldest first (over a shared store, what it
+        holds now)."""
+        if self.store.shared:
+            stored = self.store.ids(self.kind)
+            with self._lock:
+                gone = [k for k, e in self._entries.items() if not e.builtin and k not in stored]
+                for key in gone:
+                    del self._entries[key]
+            for key in stored - set(self._entries):
+                fetched = self._fetch(key)
+                if fetched is not None:
+                    self._put(key, fetched)
         with self._lock:
             values = list(self._entries.values())
         return sorted(values, key=lambda e: (not e.builtin, e.created_at))
@@ -130,7 +168,7 @@ class ObjectCatalog(_Catalog):
 
     kind = "object"
 
-    def __init__(self, store: SqliteStore, max_triangles: int) -> None:
+    def __init__(self, store, max_triangles: int) -> None:
         super().__init__(store)
         self.max_triangles = max_triangles
 
@@ -154,6 +192,16 @@ class ObjectCatalog(_Catalog):
                 errors.append(message)
         self.load_errors = errors
         self.loaded = True
+
+    def _fetch(self, item_id: str) -> ObjectEntry | None:
+        stored = self.store.get_object(item_id)
+        if stored is None:
+            return None
+        try:
+            return ObjectEntry(self._rebuild(stored), False, stored.created_at)
+        except Exception as exc:  # a row that no longer loads is not found, and logged
+            log.error("stored object %r could not be rebuilt: %s", item_id, exc)
+            return None
 
     def _rebuild(self, stored: StoredObject) -> ObjectModel:
         if not {"vertices", "faces"} <= set(stored.arrays):
@@ -225,7 +273,7 @@ class HandCatalog(_Catalog):
 
     kind = "hand"
 
-    def __init__(self, store: SqliteStore) -> None:
+    def __init__(self, store) -> None:
         super().__init__(store)
         self._builtin_ids: dict[str, str] = {}
 
@@ -247,17 +295,30 @@ class HandCatalog(_Catalog):
         errors = []
         for stored in self.store.iter_hands():
             try:
-                model = load_gltf(stored.data, stored.handedness, name=stored.name, id=stored.id)
-                entry = HandEntry(
-                    prepare_hand(model), False, stored.created_at, f"upload:{stored.file_type}"
-                )
-                self._put(stored.id, entry)
+                self._put(stored.id, self._imported(stored))
             except Exception as exc:  # a row that no longer loads must not stop the service
                 message = f"stored hand {stored.id!r} could not be re-imported: {exc}"
                 log.error(message)
                 errors.append(message)
         self.load_errors = errors
         self.loaded = True
+
+    @staticmethod
+    def _imported(stored: StoredHand) -> HandEntry:
+        model = load_gltf(stored.data, stored.handedness, name=stored.name, id=stored.id)
+        return HandEntry(
+            prepare_hand(model), False, stored.created_at, f"upload:{stored.file_type}"
+        )
+
+    def _fetch(self, item_id: str) -> HandEntry | None:
+        stored = self.store.get_hand(item_id)
+        if stored is None:
+            return None
+        try:
+            return self._imported(stored)
+        except Exception as exc:  # a row that no longer loads is not found, and logged
+            log.error("stored hand %r could not be re-imported: %s", item_id, exc)
+            return None
 
     @staticmethod
     def new_id() -> str:

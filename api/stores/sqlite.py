@@ -23,14 +23,27 @@ import sqlite3
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-__all__ = ["SCHEMA_VERSION", "SqliteStore", "StoreError", "StoredHand", "StoredObject"]
+from api.stores.records import (
+    StoredHand,
+    StoredObject,
+    StoreError,
+    decode_array,
+    encode_array,
+    now_iso,
+)
+
+__all__ = [
+    "SCHEMA_VERSION",
+    "SqliteStore",
+    "StoreError",
+    "StoredHand",
+    "StoredObject",
+    "now_iso",
+]
 
 SCHEMA_VERSION = 1
 
@@ -62,60 +75,6 @@ CREATE TABLE IF NOT EXISTS hands (
 );
 """
 
-_ALLOWED_DTYPES = {"<f8", "<i8"}
-
-
-class StoreError(RuntimeError):
-    """The store cannot be opened or is not one this version understands."""
-
-
-def now_iso() -> str:
-    """The current UTC time, ISO 8601 with a ``Z`` (second precision)."""
-    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-
-
-@dataclass(frozen=True)
-class StoredObject:
-    """An object row with its arrays (``vertices`` (V, 3) float64, ``faces`` (F, 3) int64)."""
-
-    id: str
-    name: str
-    friction: float
-    source: str
-    created_at: str
-    meta: dict[str, Any]
-    arrays: dict[str, np.ndarray] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class StoredHand:
-    """A hand row: the original file bytes and what ``load_gltf`` needs."""
-
-    id: str
-    name: str
-    handedness: str
-    file_type: str
-    created_at: str
-    meta: dict[str, Any]
-    data: bytes
-
-
-def _encode(array: np.ndarray) -> tuple[str, str, bytes]:
-    array = np.ascontiguousarray(array)
-    dtype = array.dtype.newbyteorder("<") if array.dtype.byteorder == ">" else array.dtype
-    array = array.astype(dtype, copy=False)
-    if array.dtype.str not in _ALLOWED_DTYPES:
-        raise ValueError(f"cannot store arrays of dtype {array.dtype.str}")
-    return array.dtype.str, json.dumps(list(array.shape)), array.tobytes()
-
-
-def _decode(dtype: str, shape: str, data: bytes) -> np.ndarray:
-    if dtype not in _ALLOWED_DTYPES:
-        raise StoreError(f"stored array has unexpected dtype {dtype!r}")
-    dims = tuple(int(d) for d in json.loads(shape))
-    return np.frombuffer(data, dtype=np.dtype(dtype)).reshape(dims).copy()
-
-
 class SqliteStore:
     """Objects and hands in the SQLite file at ``path`` (directories created).
 
@@ -124,6 +83,9 @@ class SqliteStore:
     path : Path
         The database file; ``":memory:"`` for a throwaway store.
     """
+
+    #: Other processes do not write to this store (see :attr:`PostgresStore.shared`).
+    shared = False
 
     def __init__(self, path: Path | str) -> None:
         self.path = path
@@ -220,7 +182,7 @@ class SqliteStore:
     def _insert_array(
         self, conn: sqlite3.Connection, object_id: str, name: str, array: np.ndarray
     ) -> None:
-        dtype, shape, data = _encode(array)
+        dtype, shape, data = encode_array(array)
         conn.execute(
             "INSERT INTO object_arrays (object_id, name, dtype, shape, data) "
             "VALUES (?, ?, ?, ?, ?)",
@@ -241,21 +203,50 @@ class SqliteStore:
                 "SELECT id, name, friction, source, created_at, meta FROM objects "
                 "ORDER BY created_at, rowid"
             ).fetchall()
-        for object_id, name, friction, source, created_at, meta in rows:
-            with self._lock:
-                parts = self._conn.execute(
-                    "SELECT name, dtype, shape, data FROM object_arrays WHERE object_id = ?",
-                    (object_id,),
-                ).fetchall()
-            try:
-                arrays = {
-                    part: _decode(dtype, shape, bytes(data)) for part, dtype, shape, data in parts
-                }
-            except (StoreError, ValueError, TypeError):  # the catalog reports the row
-                arrays = {}
-            yield StoredObject(
-                object_id, name, float(friction), source, created_at, json.loads(meta), arrays
-            )
+        for row in rows:
+            yield self._with_arrays(row)
+
+    def get_object(self, object_id: str) -> StoredObject | None:
+        """The stored object with that id and its arrays, or None."""
+        with self._lock:
+            self._check_open()
+            row = self._conn.execute(
+                "SELECT id, name, friction, source, created_at, meta FROM objects WHERE id = ?",
+                (object_id,),
+            ).fetchone()
+        return None if row is None else self._with_arrays(row)
+
+    def _with_arrays(self, row: tuple) -> StoredObject:
+        object_id, name, friction, source, created_at, meta = row
+        with self._lock:
+            parts = self._conn.execute(
+                "SELECT name, dtype, shape, data FROM object_arrays WHERE object_id = ?",
+                (object_id,),
+            ).fetchall()
+        try:
+            arrays = {
+                part: decode_array(dtype, shape, bytes(data)) for part, dtype, shape, data in parts
+            }
+        except (StoreError, ValueError, TypeError):  # the catalog reports the row
+            arrays = {}
+        return StoredObject(
+            object_id, name, float(friction), source, created_at, json.loads(meta), arrays
+        )
+
+    def exists(self, kind: str, item_id: str) -> bool:
+        """Whether an ``"object"`` or ``"hand"`` with that id is stored."""
+        table = {"object": "objects", "hand": "hands"}[kind]
+        with self._lock:
+            self._check_open()
+            query = f"SELECT 1 FROM {table} WHERE id = ?"
+            return self._conn.execute(query, (item_id,)).fetchone() is not None
+
+    def ids(self, kind: str) -> set[str]:
+        """The ids of every stored ``"object"`` or ``"hand"``."""
+        table = {"object": "objects", "hand": "hands"}[kind]
+        with self._lock:
+            self._check_open()
+            return {row[0] for row in self._conn.execute(f"SELECT id FROM {table}")}
 
     def count_objects(self) -> int:
         with self._lock:
@@ -296,16 +287,22 @@ class SqliteStore:
                 ).fetchall()
             ]
         for hand_id in ids:
-            with self._lock:
-                row = self._conn.execute(
-                    "SELECT id, name, handedness, file_type, created_at, meta, data "
-                    "FROM hands WHERE id = ?",
-                    (hand_id,),
-                ).fetchone()
-            if row is not None:
-                yield StoredHand(
-                    row[0], row[1], row[2], row[3], row[4], json.loads(row[5]), bytes(row[6])
-                )
+            hand = self.get_hand(hand_id)
+            if hand is not None:
+                yield hand
+
+    def get_hand(self, hand_id: str) -> StoredHand | None:
+        """The stored hand with that id, or None."""
+        with self._lock:
+            self._check_open()
+            row = self._conn.execute(
+                "SELECT id, name, handedness, file_type, created_at, meta, data "
+                "FROM hands WHERE id = ?",
+                (hand_id,),
+            ).fetchone()
+        if row is None:
+            return None
+        return StoredHand(row[0], row[1], row[2], row[3], row[4], json.loads(row[5]), bytes(row[6]))
 
     def count_hands(self) -> int:
         with self._lock:

@@ -147,6 +147,9 @@ class PostgresServer:
             "initdb", "-D", str(self.data), "-U", self.user, "-A", "trust",
             "-E", "UTF8", "--locale=C", "--no-sync",
         )  # fmt: skip
+        self.start()
+
+    def start(self) -> None:
         options = (
             f"-p {self.port} -c listen_addresses=127.0.0.1 "
             f"-c unix_socket_directories={self.directory} -c fsync=off "
@@ -157,6 +160,10 @@ class PostgresServer:
             "-w", "-t", "60", "start",
         )  # fmt: skip
         _wait_port(self.port, None, "postgres", 30.0)
+
+    def stop(self) -> None:
+        """Stop the server (its connections are closed); :meth:`start` brings it back."""
+        self._run("pg_ctl", "-D", str(self.data), "-m", "fast", "-w", "stop")
 
     def _run(self, tool: str, *args: str) -> None:
         command = [str(self.bindir / tool), *args]
