@@ -11,6 +11,25 @@ from api.replay_cli import add_parser as add_replay_parser
 __all__ = ["main"]
 
 
+def _redis_problem(url: str) -> str | None:
+    """Why the Redis at ``url`` cannot hold the sessions, or None when it answers."""
+    try:
+        import redis
+    except ImportError:
+        return "CGAHAND_REDIS_URL needs redis: pip install 'cgahand[scale]'"
+    from api.stores.records import describe_url
+
+    client = redis.Redis.from_url(url, socket_connect_timeout=3, socket_timeout=3)
+    try:
+        client.ping()
+    except redis.RedisError as exc:
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        return f"cannot reach Redis at {describe_url(url)}: {reason}"
+    finally:
+        client.close()
+    return None
+
+
 def _serve(args: argparse.Namespace) -> int:
     import uvicorn
     from pydantic import ValidationError
@@ -26,11 +45,16 @@ def _serve(args: argparse.Namespace) -> int:
     except ValidationError as exc:
         print(describe_error(exc), file=sys.stderr)
         return 2
-    try:  # fail here, with one clear line, rather than in uvicorn's lifespan
+    try:  # fail here, with one clear line each, rather than in uvicorn's lifespan
         open_store(settings).close()
     except StoreError as exc:
         print(f"cgahand: {exc}", file=sys.stderr)
         return 1
+    if settings.redis_url is not None:
+        problem = _redis_problem(settings.redis_url)
+        if problem is not None:
+            print(f"cgahand: {problem}", file=sys.stderr)
+            return 1
     uvicorn.run(
         create_app(settings),
         host=settings.host,

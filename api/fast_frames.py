@@ -18,7 +18,9 @@ not there:
 * a body that is not a valid frame (the application's 400/422 problem);
 * any error while processing the frame (the session is left unchanged by a rejected
   frame, so the application processes it again and reports the error its way), but
-  a stalled engine worker: that frame is answered 503 here (its session is gone).
+  a problem the engine path raised itself (a stalled engine worker, whose session is
+  gone; the shared session store not answering, where the frame may have been
+  committed): that frame is answered here with its problem, never run twice.
 
 It sits inside the metrics, body-size and API-key middleware (they apply to it as to
 every request) and outside the application's own error handling. The frame runs as
@@ -35,9 +37,8 @@ from starlette.routing import Match, Route
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from api.bodies import INLINE_BYTES
-from api.engine.sessions import EngineTimeout
 from api.frames import run_frame_async
-from api.problems import problem_response
+from api.problems import ApiProblem, problem_response
 from api.schemas.frames import FrameIn
 from api.sessions import SessionStore
 
@@ -106,7 +107,7 @@ class FramePostFastPath:
             raise _Declined from None
         try:
             result = await run_frame_async(store.get(session_id), frame)
-        except EngineTimeout as exc:
+        except ApiProblem as exc:
             return problem_response(
                 exc.status, exc.detail, slug=exc.slug, instance=path, headers=exc.headers
             )

@@ -13,6 +13,9 @@
     :class:`api.stores.HandCatalog`: built-in hands + uploads.
 ``metrics``
     :class:`api.metrics.Metrics` (register more with ``metrics.gauge`` / ``metrics.add``).
+``sessions``
+    :class:`api.sessions.SessionStore` (in memory), or
+    :class:`api.shared_sessions.RedisSessionStore` (``settings.redis_url`` set).
 ``engines``
     :class:`api.engine.pool.EnginePool`, or :class:`api.engine.sessions.LocalEngines`
     (sessions in this process).
@@ -76,6 +79,17 @@ Errors are `application/problem+json` (RFC 9457). When `CGAHAND_API_KEY` is set,
 """
 
 
+def _sessions(settings: Settings, hands: HandCatalog, objects: ObjectCatalog):
+    """In this process's memory, or in Redis (``CGAHAND_REDIS_URL``, every replica's)."""
+    if settings.redis_url is None:
+        return SessionStore(settings.session_ttl_s, settings.max_sessions)
+    from api.shared_sessions import RedisSessionStore  # needs the scale extra's redis
+
+    return RedisSessionStore(
+        settings.redis_url, settings.session_ttl_s, settings.max_sessions, hands, objects
+    )
+
+
 def _load(app: FastAPI) -> None:
     settings: Settings = app.state.settings
     store = open_store(settings)
@@ -84,7 +98,7 @@ def _load(app: FastAPI) -> None:
     app.state.hands = HandCatalog(store)
     app.state.hands.load()
     app.state.objects.load()
-    sessions = app.state.sessions = SessionStore(settings.session_ttl_s, settings.max_sessions)
+    sessions = app.state.sessions = _sessions(settings, app.state.hands, app.state.objects)
     workers = settings.engine_worker_count
     app.state.engines = LocalEngines()
     app.state.bulk = LocalBulk()
@@ -99,11 +113,12 @@ def _load(app: FastAPI) -> None:
     for pool in (app.state.engines, app.state.bulk):
         pool.wait_ready()
     log.info(
-        "cgahand ready: %d objects, %d hands, store %s, kernels ready in %.2f s, "
+        "cgahand ready: %d objects, %d hands, store %s, sessions %s, kernels ready in %.2f s, "
         "%d engine workers, %d bulk workers",
         len(app.state.objects),
         len(app.state.hands),
         store_label(settings),
+        "in memory" if settings.redis_url is None else "in Redis",
         compiled,
         workers,
         settings.bulk_workers,
@@ -120,6 +135,9 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
             pool = getattr(app.state, name, None)
             if pool is not None:
                 pool.close()
+        close_sessions = getattr(getattr(app.state, "sessions", None), "close", None)
+        if close_sessions is not None:
+            close_sessions()
         store = getattr(app.state, "store", None)
         if store is not None:
             store.close()

@@ -25,9 +25,10 @@ the API reports about it. Behaviour:
   work.
 
 The store is per API process (its engine workers included). Behind several replicas
-sessions would need a store they share, or each client kept on one replica: a
-session's state is one value (:attr:`service.pipeline.Session.state`) that another
-process can resume (``docs/ARCHITECTURE.md``, "Where state lives").
+the sessions live in Redis instead (``CGAHAND_REDIS_URL``,
+:class:`api.shared_sessions.RedisSessionStore`, the same interface): a session's state
+is one value (:attr:`service.pipeline.Session.state`) that another process resumes
+(``docs/ARCHITECTURE.md``, "Where state lives").
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pydantic import Field, SecretStr, ValidationError, field_validator
+from pydantic import Field, SecretStr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings", "describe_error"]
@@ -31,6 +31,10 @@ class Settings(BaseSettings):
         Unset (default): the catalog in SQLite under ``data_dir``. ``postgresql://…``:
         the catalog in that PostgreSQL database (psycopg 3), shared by every replica;
         its schema is created or checked at start.
+    redis_url : str or None
+        Unset (default): sessions in this process's memory. ``redis://…``: sessions in
+        that Redis, shared by every replica (:mod:`api.shared_sessions`); the engines
+        then run in the API process (``engine_workers`` must be 0 or unset).
     max_body_bytes : int
         Largest accepted HTTP request body (default 16 MiB); larger ones get a 413
         before they are read.
@@ -76,6 +80,7 @@ class Settings(BaseSettings):
     port: int = Field(8000, ge=1, le=65535)
     data_dir: Path = Path("data")
     database_url: str | None = None
+    redis_url: str | None = None
     max_body_bytes: int = Field(16 * MiB, ge=1024, le=1024 * MiB)
     max_triangles: int = Field(500_000, ge=1, le=50_000_000)
     max_replay_frames: int = Field(100_000, ge=1)
@@ -107,7 +112,7 @@ class Settings(BaseSettings):
                 raise ValueError("the API key must not contain whitespace")
         return value
 
-    @field_validator("database_url", mode="before")
+    @field_validator("database_url", "redis_url", mode="before")
     @classmethod
     def _blank_url_is_unset(cls, value: object) -> object:
         if isinstance(value, str) and not value.strip():
@@ -125,6 +130,27 @@ class Settings(BaseSettings):
                     f"got one with scheme {scheme or 'none'!r}"
                 )
         return value
+
+    @field_validator("redis_url")
+    @classmethod
+    def _redis_url(cls, value: str | None) -> str | None:
+        if value is not None:
+            scheme = value.split("://", 1)[0].lower() if "://" in value else ""
+            if scheme not in ("redis", "rediss", "unix"):
+                raise ValueError(
+                    "expected a redis://[:password@]host:port/db URL (rediss:// for TLS), "
+                    f"got one with scheme {scheme or 'none'!r}"
+                )
+        return value
+
+    @model_validator(mode="after")
+    def _redis_engines_here(self) -> Settings:
+        if self.redis_url is not None and self.engine_workers:
+            raise ValueError(
+                "CGAHAND_ENGINE_WORKERS must be 0 or unset with CGAHAND_REDIS_URL (sessions "
+                "in Redis run in the API process: run one replica per core instead)"
+            )
+        return self
 
     @field_validator("log_level")
     @classmethod
@@ -146,6 +172,8 @@ class Settings(BaseSettings):
         """``engine_workers``, with unset resolved for this machine."""
         if self.engine_workers is not None:
             return self.engine_workers
+        if self.redis_url is not None:
+            return 0  # sessions in Redis run in the API process
         try:
             cores = len(os.sched_getaffinity(0))  # the cores this process may use
         except AttributeError:  # not on Linux
@@ -163,5 +191,6 @@ def describe_error(error: ValidationError) -> str:
     lines = ["invalid cgahand settings:"]
     for item in error.errors(include_url=False, include_input=False):
         field = ".".join(str(part) for part in item["loc"])
-        lines.append(f"  CGAHAND_{field.upper()}: {item['msg']}")
+        where = f"CGAHAND_{field.upper()}: " if field else ""
+        lines.append(f"  {where}{item['msg'].removeprefix('Value error, ')}")
     return "\n".join(lines)

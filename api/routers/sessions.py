@@ -44,7 +44,7 @@ from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
 from service.errors import InvalidInput, NotFound
 
-__all__ = ["WS_CLOSE_TOO_BIG", "WS_CLOSE_UNKNOWN_SESSION", "router"]
+__all__ = ["WS_CLOSE_TOO_BIG", "WS_CLOSE_TRY_AGAIN", "WS_CLOSE_UNKNOWN_SESSION", "router"]
 
 log = logging.getLogger("cgahand.api")
 
@@ -52,6 +52,7 @@ router = APIRouter(prefix="/sessions", tags=["sessions"])
 
 WS_CLOSE_UNKNOWN_SESSION = 4404
 WS_CLOSE_TOO_BIG = 1009
+WS_CLOSE_TRY_AGAIN = 1013  # the shared session store does not answer
 _RESULT = {"type": "result"}  # added to each result sent on a stream
 
 Store = Annotated[SessionStore, Depends(get_sessions)]
@@ -233,6 +234,8 @@ async def _frame_reply(entry: SessionEntry, frame: FrameIn) -> tuple[str, str | 
         return _error(404, str(exc)), str(exc)
     except EngineTimeout as exc:  # the worker is restarted: the session is gone
         return _problem_error(exc), exc.detail
+    except ApiProblem as exc:  # e.g. the shared session store does not answer
+        return _problem_error(exc), None
     except InvalidInput as exc:
         return _error(422, str(exc)), None
     except Exception as exc:  # a bug: logged, the socket stays usable
@@ -254,6 +257,10 @@ async def stream(
         entry = store.get(session_id, touch=True)
     except NotFound as exc:
         await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(str(exc)))
+        return
+    except ApiProblem as exc:  # the shared session store does not answer: try again later
+        await websocket.send_text(_problem_error(exc))
+        await websocket.close(WS_CLOSE_TRY_AGAIN, reason=_reason(exc.detail))
         return
     limit = settings.max_ws_message_bytes
     try:
@@ -279,7 +286,12 @@ async def stream(
             if isinstance(frame, str):
                 await websocket.send_text(frame)
                 continue
-            if session_id not in store:
+            try:
+                gone = session_id not in store
+            except ApiProblem as exc:  # the shared session store does not answer
+                await websocket.send_text(_problem_error(exc))
+                continue
+            if gone:
                 detail = str(unknown_session(session_id))
                 await websocket.send_text(_error(404, detail))
                 await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(detail))
