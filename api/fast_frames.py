@@ -106,7 +106,7 @@ class FramePostFastPath:
         except ValidationError:
             raise _Declined from None
         try:
-            result = await run_frame_async(store.get(session_id), frame)
+            result = await run_frame_async(store.get(session_id, fresh=False), frame)
         except ApiProblem as exc:
             return problem_response(
                 exc.status, exc.detail, slug=exc.slug, instance=path, headers=exc.headers

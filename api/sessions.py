@@ -189,8 +189,9 @@ class SessionStore:
             self._entries[entry.id] = entry
         return entry
 
-    def get(self, session_id: str, *, touch: bool = False) -> SessionEntry:
-        """The live session ``session_id``; :class:`NotFound` if unknown or expired."""
+    def get(self, session_id: str, *, touch: bool = False, fresh: bool = True) -> SessionEntry:
+        """The live session ``session_id``; :class:`NotFound` if unknown or expired.
+        (``fresh``: for the shared store's sake; an entry here is always current.)"""
         now = self.clock()
         with self._lock:
             entry = self._entries.get(session_id)

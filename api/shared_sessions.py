@@ -7,32 +7,35 @@ The same interface as :class:`api.sessions.SessionStore` (``create``, ``get``,
     ``config``: JSON, what the session was created with (hand id, handedness,
     skinning, thresholds, objects, creation time); ``state``: the
     :class:`service.pipeline.SessionState` as bytes (:mod:`api.state_codec`, about
-    3 kB, versioned by a format byte); ``version``: how many frames were committed;
+    10 kB, versioned by a format byte); ``version``: how many frames were committed;
     ``token``: the attempt that committed the last one.
 ``cgahand:sessions``, a sorted set
     Every session id scored by its expiry (Redis's clock): the cap
     (``CGAHAND_MAX_SESSIONS`` across all replicas) and the ``cgahand_sessions`` gauge
     count it, after dropping the expired.
 
-**A frame, exactly once and in order: an optimistic version check.** A replica reads
-the session's ``version`` (and, only if it is not the one this replica committed
-last, its state and config: one round trip, a Lua script), runs the frame on the
-engine, and commits the new state with a compare-and-set (a second Lua script): the
-write happens only if ``version`` is still the one it read, and bumps it. Two replicas
-racing frames of one session cannot both commit on one version: the loser reads the
-winner's state and runs its frame again on it, where the session's clock refuses a
-frame older than the last one (422), so frames are applied in the order they were
-committed, each once. Each attempt carries a random token, stored with its commit,
-so a commit whose reply was lost (a connection dropped, a retry) is recognised as
-done rather than run twice. No lock is held across replicas, so a replica that dies
-mid-frame leaves nothing behind: its frame was committed or it was not. Within one
-replica a session's frames also take a local lock, so they do not race each other.
+**A frame, exactly once and in order: an optimistic version check.** A replica runs
+the frame on the session's engine at the version it knows and commits the new state
+with a compare-and-set (a Lua script): the write happens only if ``version`` is still
+that one, and bumps it. When this replica committed the session's last frame itself,
+that is the whole cost: one round trip. Otherwise (or when the compare-and-set fails)
+it first reads the version and, only if it is not the one it holds, the state and
+config (another Lua script, one round trip), resumes the engine from that state and
+runs the frame on it. Two replicas racing frames of one session cannot both commit on
+one version: the loser runs its frame again on the winner's state, where the
+session's clock refuses a frame older than the last one (422), so frames are applied
+in the order they were committed, each once. Each attempt carries a random token,
+stored with its commit, so a commit whose reply was lost (a connection dropped, a
+retry) is recognised as done rather than run twice. No lock is held across
+replicas, so a replica that dies mid-frame leaves nothing behind: its frame was
+committed or it was not. Within one replica a session's frames also take a local
+lock, so they do not race each other.
 
 **Caches, per replica, on the store object (nothing at module level).** Each replica
 keeps the live :class:`service.pipeline.Session` of the sessions it served, with the
 version it committed (least recently used dropped beyond ``max_sessions``): when it
-served the previous frame, the frame costs the two round trips and the state's
-encoding, nothing is decoded or rebuilt. Otherwise the state is decoded and the
+served the previous frame, the frame costs one round trip and the state's encoding,
+nothing is read, decoded or rebuilt. Otherwise the state is decoded and the
 session resumed from it (:meth:`service.pipeline.Session.resume`). The heavy prepared
 data, the hand's skinning and collision tables and the objects' sphere trees, is the
 catalogs' (:mod:`api.stores.catalog`), one per hand or object id in each replica
@@ -73,7 +76,13 @@ from service.errors import NotFound
 from service.pipeline import PlacedObject, Session, SessionState
 from service.thresholds import Thresholds
 
-__all__ = ["RedisSessionStore", "SessionStoreUnavailable", "SharedSessionEntry", "connect"]
+__all__ = [
+    "RedisSessionStore",
+    "SessionGone",
+    "SessionStoreUnavailable",
+    "SharedSessionEntry",
+    "connect",
+]
 
 _PREFIX = "cgahand:session:"
 _INDEX = "cgahand:sessions"
@@ -132,6 +141,14 @@ return redis.call('ZCARD', KEYS[1])
 """
 
 
+class SessionGone(EngineLost):
+    """The session is not (or no longer) in Redis: expired, or deleted, maybe through
+    another replica (a 404, even in the middle of a frame)."""
+
+    def __init__(self, session_id: str) -> None:
+        super().__init__(str(unknown_session(session_id)))
+
+
 class SessionStoreUnavailable(ApiProblem):
     """Redis does not answer: 503, retry shortly."""
 
@@ -177,6 +194,7 @@ class _Snapshot:
     state: SessionState | None  # None: the version this replica holds
     config: dict | None
     held: bool = False  # state and config are this replica's engine's (not decoded)
+    checked: bool = True  # the version was read from Redis (else: as this replica knows it)
 
 
 class SharedSessionEntry:
@@ -184,8 +202,8 @@ class SharedSessionEntry:
 
     def __init__(self, store: RedisSessionStore, session_id: str, snap: _Snapshot) -> None:
         self.store, self.id = store, session_id
-        config = snap.config
         self._snapshot: _Snapshot | None = snap
+        config = snap.config
         self.config: dict = config
         self.model_id: str = config["model_id"]
         self.handedness: str = config["handedness"]
@@ -325,7 +343,7 @@ class RedisSessionStore:
             )
         if reply is None:
             self._forget(session_id)
-            raise unknown_session(session_id)
+            raise SessionGone(session_id)
         version, ttl = int(reply[0]), int(reply[1])
         if len(reply) == 2:
             return _Snapshot(version, ttl, None, None)
@@ -335,10 +353,19 @@ class RedisSessionStore:
             raise EngineLost(f"session {session_id!r} cannot go on here: {exc}") from None
         return _Snapshot(version, ttl, state, json.loads(reply[3]))
 
-    def get(self, session_id: str, *, touch: bool = False) -> SharedSessionEntry:
-        """The live session; :class:`NotFound` if unknown or expired."""
+    def get(
+        self, session_id: str, *, touch: bool = False, fresh: bool = True
+    ) -> SharedSessionEntry:
+        """The live session; :class:`NotFound` if unknown or expired.
+
+        ``fresh=False`` (a frame is about to run on it): when this replica committed
+        the session's last known version, nothing is read here; the frame's commit
+        finds out whether another replica went on meanwhile (then the frame runs again
+        on that state) or the session is gone (a 404): one round trip per frame."""
         live = self.live(session_id)
         with live.lock:
+            if not fresh and not touch and live.session is not None and live.version is not None:
+                return SharedSessionEntry(self, session_id, self._held(live))
             held = live.version if live.session is not None else None
             snap = self._load(session_id, held)
             if snap.state is None:  # this replica's engine is at that version: its state
@@ -349,6 +376,12 @@ class RedisSessionStore:
                                        args=[self._ttl_ms, session_id])  # fmt: skip
         return SharedSessionEntry(self, session_id, snap)
 
+    def _held(self, live: _Live) -> _Snapshot:
+        """The snapshot of what this replica's engine holds (its last commit)."""
+        return _Snapshot(
+            live.version, self._ttl_ms, live.session.state, live.config, True, False
+        )
+
     def delete(self, session_id: str) -> None:
         """Drop a session; :class:`NotFound` if unknown or expired."""
         self._forget(session_id)
@@ -358,7 +391,7 @@ class RedisSessionStore:
             pipe.zrem(_INDEX, session_id)
             deleted, _ = pipe.execute()
         if not deleted:
-            raise unknown_session(session_id)
+            raise SessionGone(session_id)
 
     def __contains__(self, session_id: object) -> bool:
         with self._redis():
@@ -402,7 +435,10 @@ class RedisSessionStore:
         live = self.live(entry.id)
         with live.lock:
             snap = entry.take_snapshot()
+            optimistic = snap is None or not snap.checked
             for _ in range(_ATTEMPTS):
+                if snap is None and live.session is not None and live.version is not None:
+                    snap = self._held(live)  # optimistic: the commit checks the version
                 if snap is None or (
                     (snap.state is None or snap.held) and live.version != snap.version
                 ):
@@ -412,23 +448,39 @@ class RedisSessionStore:
                     live.version = None
                     self._engine(live, entry.config, snap.state)
                     live.version = snap.version
-                out = work(live.session)
+                try:
+                    out = work(live.session)
+                except Exception:
+                    if not optimistic:
+                        raise
+                    # refused on a version nobody checked: gone (404) or gone on elsewhere
+                    # (run it again there), else refused for what it is
+                    optimistic, current = False, self._load(entry.id, live.version)
+                    if current.version == live.version:
+                        raise
+                    live.version, snap = None, None
+                    continue
                 if not commit:
                     return out
                 token = uuid.uuid4().hex
-                with self._redis():
-                    done = int(self._scripts["commit"](
-                        keys=[_PREFIX + entry.id, _INDEX],
-                        args=[snap.version, encode_state(live.session.state), self._ttl_ms,
-                              entry.id, token],
-                    ))  # fmt: skip
+                try:
+                    with self._redis():
+                        done = int(self._scripts["commit"](
+                            keys=[_PREFIX + entry.id, _INDEX],
+                            args=[snap.version, encode_state(live.session.state),
+                                  self._ttl_ms, entry.id, token],
+                        ))  # fmt: skip
+                except BaseException:
+                    live.version = None  # committed or not: the next frame reads Redis
+                    raise
                 if done in (1, 2):
                     live.version = snap.version + 1
                     return out
                 live.version, snap = None, None  # not ours: the state is read again
+                optimistic = False
                 if done < 0:
                     self._forget(entry.id)
-                    raise unknown_session(entry.id)
+                    raise SessionGone(entry.id)
         raise ApiProblem(
             503,
             f"session {entry.id!r}: {_ATTEMPTS} frames of other requests were committed while "

@@ -1,7 +1,7 @@
 """A session's state as bytes, for a store that other processes read (Redis).
 
 ``encode_state`` writes a :class:`service.pipeline.SessionState` as one format byte
-(:data:`STATE_FORMAT`) and a pickle (protocol 5) of the state: about 3 kB, since the
+(:data:`STATE_FORMAT`) and a pickle (protocol 5) of the state: about 10 kB, since the
 state leaves the hand models out (its fit keeps only the skeleton it fitted, and
 :meth:`service.pipeline.Session.resume` attaches the replica's own models again).
 ``decode_state`` refuses another format byte (a state written by an incompatible

@@ -150,7 +150,7 @@ def post_frame(
     hand-less frames came or none at all), the next frame carries a ``tracking_lost``
     event and the release of every held object (reason ``tracking lost``).
     """
-    entry = store.get(session_id)
+    entry = store.get(session_id, fresh=False)  # a shared store checks it at the commit
     return Response(run_frame(entry, frame), media_type="application/json")
 
 

@@ -72,9 +72,12 @@ class RedisServer:
 
     :meth:`restart` stops it (SIGTERM: it finishes writing its append-only file) and
     starts it again on the same port and directory, as a restarted Redis would come back.
+    ``appendfsync``: ``always`` (the tests: every write on disk before its reply, so
+    that even a SIGKILL loses nothing) or ``everysec`` (production's usual, the bench).
     """
 
-    def __init__(self) -> None:
+    def __init__(self, appendfsync: str = "always") -> None:
+        self.appendfsync = appendfsync
         binary = shutil.which("redis-server")
         if binary is None:
             raise RuntimeError("redis-server is not installed (make test installs it)")
@@ -96,7 +99,7 @@ class RedisServer:
                 "--bind", "127.0.0.1",
                 "--dir", str(self.directory),
                 "--appendonly", "yes",
-                "--appendfsync", "always",
+                "--appendfsync", self.appendfsync,
                 "--save", "",
                 "--daemonize", "no",
                 "--logfile", str(self.directory / "redis.log"),

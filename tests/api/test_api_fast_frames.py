@@ -104,7 +104,7 @@ class _Store:
     def __init__(self, **entries) -> None:
         self.entries = entries
 
-    def get(self, session_id: str, *, touch: bool = False):
+    def get(self, session_id: str, *, touch: bool = False, fresh: bool = True):
         if session_id not in self.entries:
             raise LookupError(session_id)
         return self.entries[session_id]
