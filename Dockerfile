@@ -29,8 +29,13 @@ COPY api ./api
 # The engine's compiled kernels are cached in NUMBA_CACHE_DIR: compiled here once, so
 # that the container starts without compiling.
 ENV NUMBA_CACHE_DIR=/var/cache/cgahand/numba
+# With the scale extra (redis, psycopg): the same image runs one replica on SQLite or
+# several on Redis and PostgreSQL (deploy/compose.yaml). The wheel's own file is
+# installed, its dependencies pinned by pyproject.toml's ranges (DL3013 sees a name).
+# hadolint ignore=DL3013
 RUN pip wheel --no-deps --wheel-dir /wheels . \
- && pip install /wheels/cgahand-*.whl \
+ && set -- /wheels/cgahand-*.whl \
+ && pip install "$1[scale]" \
  && python -I -c "import api.main, cga; from service.warmup import warm_up; warm_up()"
 
 FROM ${BASE_IMAGE} AS runtime
