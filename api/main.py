@@ -5,13 +5,17 @@
 ``settings``
     :class:`api.settings.Settings`.
 ``store``
-    :class:`api.stores.SqliteStore` (``settings.database_path``).
+    :class:`api.stores.SqliteStore` (``settings.database_path``), or
+    :class:`api.stores.postgres.PostgresStore` (``settings.database_url`` set).
 ``objects``
     :class:`api.stores.ObjectCatalog`: demo objects + uploads, preprocessed.
 ``hands``
     :class:`api.stores.HandCatalog`: built-in hands + uploads.
 ``metrics``
     :class:`api.metrics.Metrics` (register more with ``metrics.gauge`` / ``metrics.add``).
+``sessions``
+    :class:`api.sessions.SessionStore` (in memory), or
+    :class:`api.shared_sessions.RedisSessionStore` (``settings.redis_url`` set).
 ``engines``
     :class:`api.engine.pool.EnginePool`, or :class:`api.engine.sessions.LocalEngines`
     (sessions in this process).
@@ -44,7 +48,7 @@ from api.engine.sessions import LocalEngines
 from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware, InternalErrorMiddleware
-from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
+from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers, problem_response
 from api.routers import V1_ROUTERS, health, sessions
 from api.schemas.frames import FrameIn, ValidateRequest
 from api.schemas.objects import ObjectCreate
@@ -52,7 +56,7 @@ from api.schemas.sessions import SessionCreate
 from api.security import ApiKeyMiddleware, install_key_redaction, require_api_key
 from api.sessions import SessionStore
 from api.settings import Settings
-from api.stores import HandCatalog, ObjectCatalog, SqliteStore
+from api.stores import HandCatalog, ObjectCatalog, StoreUnavailable, open_store, store_label
 from service.warmup import warm_up
 
 __all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app", "frames_route"]
@@ -75,15 +79,26 @@ Errors are `application/problem+json` (RFC 9457). When `CGAHAND_API_KEY` is set,
 """
 
 
+def _sessions(settings: Settings, hands: HandCatalog, objects: ObjectCatalog):
+    """In this process's memory, or in Redis (``CGAHAND_REDIS_URL``, every replica's)."""
+    if settings.redis_url is None:
+        return SessionStore(settings.session_ttl_s, settings.max_sessions)
+    from api.shared_sessions import RedisSessionStore  # needs the scale extra's redis
+
+    return RedisSessionStore(
+        settings.redis_url, settings.session_ttl_s, settings.max_sessions, hands, objects
+    )
+
+
 def _load(app: FastAPI) -> None:
     settings: Settings = app.state.settings
-    store = SqliteStore(settings.database_path)
+    store = open_store(settings)
     app.state.store = store
     app.state.objects = ObjectCatalog(store, settings.max_triangles)
     app.state.hands = HandCatalog(store)
     app.state.hands.load()
     app.state.objects.load()
-    sessions = app.state.sessions = SessionStore(settings.session_ttl_s, settings.max_sessions)
+    sessions = app.state.sessions = _sessions(settings, app.state.hands, app.state.objects)
     workers = settings.engine_worker_count
     app.state.engines = LocalEngines()
     app.state.bulk = LocalBulk()
@@ -98,11 +113,12 @@ def _load(app: FastAPI) -> None:
     for pool in (app.state.engines, app.state.bulk):
         pool.wait_ready()
     log.info(
-        "cgahand ready: %d objects, %d hands, store %s, kernels ready in %.2f s, "
+        "cgahand ready: %d objects, %d hands, store %s, sessions %s, kernels ready in %.2f s, "
         "%d engine workers, %d bulk workers",
         len(app.state.objects),
         len(app.state.hands),
-        settings.database_path,
+        store_label(settings),
+        "in memory" if settings.redis_url is None else "in Redis",
         compiled,
         workers,
         settings.bulk_workers,
@@ -119,6 +135,9 @@ async def _lifespan(app: FastAPI) -> AsyncIterator[None]:
             pool = getattr(app.state, name, None)
             if pool is not None:
                 pool.close()
+        close_sessions = getattr(getattr(app.state, "sessions", None), "close", None)
+        if close_sessions is not None:
+            close_sessions()
         store = getattr(app.state, "store", None)
         if store is not None:
             store.close()
@@ -237,6 +256,14 @@ def _add_middleware(app: FastAPI, settings: Settings) -> None:
     )
 
 
+async def _on_store_unavailable(request, exc: StoreUnavailable):
+    """The catalog's database went away mid-request: 503, try again shortly."""
+    log.warning("%s", exc)
+    return problem_response(
+        503, str(exc), slug="store-unavailable", headers={"Retry-After": "1"}
+    )
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the application for the given settings (read from the environment if None).
 
@@ -260,6 +287,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings
     app.state.metrics = _metrics(app)
     install_problem_handlers(app)
+    app.add_exception_handler(StoreUnavailable, _on_store_unavailable)
     _mount_routers(app)
     _add_middleware(app, settings)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
