@@ -8,6 +8,18 @@
 # scripts/docker-smoke.sh passes a locally bootstrapped Debian base when the registry
 # cannot be reached.
 ARG BASE_IMAGE=python:3.11-slim
+# NODE_IMAGE builds the browser assets (/docs, /redoc) from web/ in a stage of its own:
+# node and node_modules stay there, only the built files reach the package.
+ARG NODE_IMAGE=node:20-slim
+
+FROM ${NODE_IMAGE} AS web
+ARG NPM_CONFIG_REGISTRY
+SHELL ["/bin/sh", "-eu", "-c"]
+WORKDIR /src/web
+COPY web/package.json web/package-lock.json ./
+RUN npm ci --ignore-scripts --no-audit --no-fund
+COPY web/build.mjs ./
+RUN CGAHAND_WEB_OUT=/out npm run build
 
 FROM ${BASE_IMAGE} AS build
 # Optional, for builds behind a mirror or a TLS-inspecting proxy (unset: pip's defaults).
@@ -24,6 +36,8 @@ COPY pyproject.toml README.md ./
 COPY cga ./cga
 COPY service ./service
 COPY api ./api
+# the built web assets, package data of api/ (api/webassets.py)
+COPY --from=web /out ./api/static
 # The project's wheel, then it with its run-time dependencies (pinned by the ranges in
 # pyproject.toml) into the venv.
 # The engine's compiled kernels are cached in NUMBA_CACHE_DIR: compiled here once, so

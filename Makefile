@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip
 
-.PHONY: serve test bench lint clean
+.PHONY: serve test bench lint clean web
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,10 +23,24 @@ $(VENV)/.installed-bench: pyproject.toml | $(BIN)/python
 	$(PIP) install --quiet -e '.[bench]'
 	touch $@ $(VENV)/.installed-test $(VENV)/.installed-run
 
-serve: $(VENV)/.installed-run
+# The browser assets (/docs, /redoc) from the npm registry into api/static/ (not in
+# git; see api/webassets.py). Without npm the service still runs: /docs says how.
+WEB_BUILT := api/static/manifest.json
+$(WEB_BUILT): web/package.json web/package-lock.json web/build.mjs
+	@if command -v npm >/dev/null 2>&1; then \
+		cd web && npm ci --ignore-scripts --no-audit --no-fund && npm run build; \
+	else \
+		echo "make: npm not found, so the web assets are not built: /docs and /redoc" \
+			"answer 503 until they are. Install node 20+ with npm, then run 'make web'." >&2; \
+	fi
+
+web: $(WEB_BUILT)
+
+serve: $(VENV)/.installed-run $(WEB_BUILT)
 	$(BIN)/cgahand serve
 
-test: $(VENV)/.installed-test
+test: $(VENV)/.installed-test $(WEB_BUILT)
+	sh scripts/install-chromium.sh
 	$(BIN)/ruff check cga service api tests bench examples
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
@@ -37,4 +51,4 @@ lint: $(VENV)/.installed-test
 	$(BIN)/ruff check cga service api tests bench examples
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info web/node_modules api/static

@@ -45,7 +45,7 @@ from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware, InternalErrorMiddleware
 from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers
-from api.routers import V1_ROUTERS, health, sessions
+from api.routers import V1_ROUTERS, docs, health, sessions
 from api.schemas.frames import FrameIn, ValidateRequest
 from api.schemas.objects import ObjectCreate
 from api.schemas.sessions import SessionCreate
@@ -191,6 +191,7 @@ def _metrics(app: FastAPI) -> Metrics:
 
 def _mount_routers(app: FastAPI) -> None:
     app.include_router(health.router)
+    app.include_router(docs.router)  # /docs, /redoc and their assets, served offline
     v1 = APIRouter(prefix=API_PREFIX, dependencies=[Depends(require_api_key)])
     for router in V1_ROUTERS:
         v1.include_router(router)
@@ -231,8 +232,8 @@ def _add_middleware(app: FastAPI, settings: Settings) -> None:
         templates=lambda: [
             *app.openapi().get("paths", {}),
             app.openapi_url,
-            app.docs_url,
-            app.redoc_url,
+            docs.DOCS_URL,
+            docs.REDOC_URL,
         ],
     )
 
@@ -249,6 +250,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=VERSION,
         description=_DESCRIPTION,
         lifespan=_lifespan,
+        docs_url=None,  # served by api.routers.docs from the service's own assets
+        redoc_url=None,
         openapi_tags=[
             {"name": "frames"},
             {"name": "sessions"},

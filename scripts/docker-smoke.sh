@@ -14,8 +14,10 @@
 #    the user id, an object upload and, when the server has /v1/validate, one frame,
 #    stateless and in a session.
 #
+# The web assets' build stage needs a node image: NODE_IMAGE, or node:20-slim pulled.
+#
 # Environment: IMAGE (default localhost/cgahand:smoke), BASE_IMAGE (skip the pull /
-# debootstrap), STORAGE_DRIVER (vfs), DEBIAN_MIRROR, SMOKE_PORT, PIP_INDEX_URL and
+# debootstrap), NODE_IMAGE, STORAGE_DRIVER (vfs), DEBIAN_MIRROR, SMOKE_PORT, PIP_INDEX_URL and
 # PIP_CERT (passed to the build; PIP_CERT is a host file, mounted read-only).
 # Not part of `make test`: it needs root, a network and several minutes.
 set -euo pipefail
@@ -100,9 +102,16 @@ if [ -z "$BASE" ]; then
     fi
 fi
 log "base image: $BASE"
+NODE=${NODE_IMAGE:-}
+if [ -z "$NODE" ]; then
+    log "pulling node:20-slim (the web assets' build stage)"
+    buildah --storage-driver "$DRIVER" pull -q docker.io/library/node:20-slim >/dev/null \
+        || die "cannot pull node:20-slim; set NODE_IMAGE to a local image with node 20+ and npm"
+    NODE=docker.io/library/node:20-slim
+fi
 
 # -- 2. build -------------------------------------------------------------------
-build_args=(--build-arg "BASE_IMAGE=$BASE")
+build_args=(--build-arg "BASE_IMAGE=$BASE" --build-arg "NODE_IMAGE=$NODE")
 [ -n "${PIP_INDEX_URL:-}" ] && build_args+=(--build-arg "PIP_INDEX_URL=$PIP_INDEX_URL")
 if [ -n "${PIP_CERT:-}" ]; then
     build_args+=(--volume "$PIP_CERT:/run/pip-ca.pem:ro" --build-arg PIP_CERT=/run/pip-ca.pem)

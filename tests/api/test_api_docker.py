@@ -37,8 +37,13 @@ def test_hadolint_passes():
 def test_dockerfile_promises():
     text = DOCKERFILE.read_text()
     stages = re.findall(r"^FROM\s+(\S+)(?:\s+AS\s+(\w+))?", text, flags=re.M)
-    assert [s[1] for s in stages] == ["build", "runtime"]
+    assert [s[1] for s in stages] == ["web", "build", "runtime"]
     assert "ARG BASE_IMAGE=python:3.11-slim" in text
+    # node builds the web assets in its own stage; only their output goes on
+    web, python = text.split("AS build", 1)
+    assert "ARG NODE_IMAGE=node:" in web and "npm ci --ignore-scripts" in web
+    assert "npm" not in python and "node" not in python
+    assert "COPY --from=web /out ./api/static" in python
     assert "COPY --from=build /opt/venv /opt/venv" in text
     user = re.findall(r"^USER\s+(\S+)", text, flags=re.M)
     assert user and not user[-1].startswith(("0", "root"))
@@ -63,7 +68,16 @@ def test_dockerignore_keeps_the_context_small():
     ]
     assert lines[0] == "*"  # everything out, then only the sources back in
     allowed = {ln[1:].rstrip("/") for ln in lines if ln.startswith("!")}
-    assert allowed == {"pyproject.toml", "README.md", "cga", "service", "api"}
+    assert allowed == {
+        "pyproject.toml",
+        "README.md",
+        "cga",
+        "service",
+        "api",
+        "web/package.json",
+        "web/package-lock.json",
+        "web/build.mjs",
+    }
     copied = set(re.findall(r"^COPY (?!--from)(.+) \S+$", DOCKERFILE.read_text(), flags=re.M))
     names = {n for line in copied for n in line.split()}
     assert names <= allowed

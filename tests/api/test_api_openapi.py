@@ -33,9 +33,16 @@ def test_every_request_body_has_examples(client):
     assert bodies >= 3
 
 
-def test_docs_pages_are_served(client):
-    assert "swagger" in client.get("/docs").text.lower()
-    assert client.get("/redoc").status_code == 200
+def test_docs_pages_load_their_assets_from_the_service(client):
+    """No CDN (tests/api/test_web_docs.py renders them in Chromium)."""
+    docs, redoc = client.get("/docs"), client.get("/redoc")
+    assert "swagger" in docs.text.lower() and "redoc" in redoc.text.lower()
+    if docs.status_code == 200:  # the web assets are built (make web)
+        assert "/static/swagger-ui/swagger-ui-bundle.js" in docs.text
+        assert "/static/redoc/redoc.standalone.js" in redoc.text
+    for page in (docs, redoc):
+        assert page.status_code in (200, 503)
+        assert "cdn." not in page.text and "fonts.googleapis" not in page.text
 
 
 def test_request_schemas_forbid_extra_fields(client):

@@ -1,0 +1,41 @@
+// Builds cgahand's browser assets into ../api/static (served by the service under
+// /static, see api/webassets.py): the Swagger UI of /docs and the ReDoc of /redoc,
+// taken from their npm packages. The output is not in git; `make web` runs this.
+import { copyFileSync, mkdirSync, readFileSync, rmSync, writeFileSync } from "node:fs";
+import { createRequire } from "node:module";
+import { dirname, join } from "node:path";
+import { fileURLToPath } from "node:url";
+
+const here = dirname(fileURLToPath(import.meta.url));
+const out = process.env.CGAHAND_WEB_OUT || join(here, "..", "api", "static");
+const require = createRequire(import.meta.url);
+
+// package -> [file in the package, file in the output]
+const assets = {
+  "swagger-ui-dist": [
+    ["swagger-ui-bundle.js", "swagger-ui/swagger-ui-bundle.js"],
+    ["swagger-ui.css", "swagger-ui/swagger-ui.css"],
+    ["favicon-32x32.png", "swagger-ui/favicon-32x32.png"],
+    ["LICENSE", "swagger-ui/LICENSE"],
+    ["NOTICE", "swagger-ui/NOTICE"],
+  ],
+  redoc: [
+    ["bundles/redoc.standalone.js", "redoc/redoc.standalone.js"],
+    ["bundles/redoc.standalone.js.LICENSE.txt", "redoc/redoc.standalone.js.LICENSE.txt"],
+    ["LICENSE", "redoc/LICENSE"],
+  ],
+};
+
+rmSync(out, { recursive: true, force: true });
+const versions = {};
+for (const [pkg, files] of Object.entries(assets)) {
+  const root = dirname(require.resolve(`${pkg}/package.json`));
+  versions[pkg] = JSON.parse(readFileSync(join(root, "package.json"), "utf8")).version;
+  for (const [from, to] of files) {
+    mkdirSync(dirname(join(out, to)), { recursive: true });
+    copyFileSync(join(root, from), join(out, to));
+  }
+}
+// written last: its presence tells the service that the build is complete
+writeFileSync(join(out, "manifest.json"), JSON.stringify({ versions }, null, 2) + "\n");
+console.log(`cgahand web assets built into ${out}:`, versions);
