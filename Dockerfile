@@ -19,6 +19,7 @@ WORKDIR /src/web
 COPY web/package.json web/package-lock.json ./
 RUN npm ci --ignore-scripts --no-audit --no-fund
 COPY web/build.mjs ./
+COPY web/src ./src
 RUN CGAHAND_WEB_OUT=/out npm run build
 
 FROM ${BASE_IMAGE} AS build

@@ -23,10 +23,10 @@ $(VENV)/.installed-bench: pyproject.toml | $(BIN)/python
 	$(PIP) install --quiet -e '.[bench]'
 	touch $@ $(VENV)/.installed-test $(VENV)/.installed-run
 
-# The browser assets (/docs, /redoc) from the npm registry into api/static/ (not in
+# The browser assets (cgahand-client.js; /docs, /redoc) from the npm registry into api/static/ (not in
 # git; see api/webassets.py). Without npm the service still runs: /docs says how.
 WEB_BUILT := api/static/manifest.json
-$(WEB_BUILT): web/package.json web/package-lock.json web/build.mjs
+$(WEB_BUILT): web/package.json web/package-lock.json web/build.mjs $(wildcard web/src/*.js)
 	@if command -v npm >/dev/null 2>&1; then \
 		cd web && npm ci --ignore-scripts --no-audit --no-fund && npm run build; \
 	else \

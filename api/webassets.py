@@ -1,4 +1,5 @@
-"""Where the service finds its browser assets (built from ``web/`` by ``make web``).
+"""Where the service finds its browser assets (built from ``web/`` by ``make web``):
+``cgahand-client.js`` (the WebXR client), and the Swagger UI and ReDoc of the docs.
 
 ``web/build.mjs`` writes them into ``api/static/`` — inside the package, so a wheel
 built after ``make web`` (the Docker image's) carries them as package data — and

@@ -1,6 +1,8 @@
 // Builds cgahand's browser assets into ../api/static (served by the service under
-// /static, see api/webassets.py): the Swagger UI of /docs and the ReDoc of /redoc,
-// taken from their npm packages. The output is not in git; `make web` runs this.
+// /static, see api/webassets.py): cgahand-client.js (src/, bundled by esbuild as an ES
+// module), and the Swagger UI of /docs and the ReDoc of /redoc, taken from their npm
+// packages. The output is not in git; `make web` runs this.
+import { build } from "esbuild";
 import { copyFileSync, mkdirSync, readFileSync, rmSync, writeFileSync } from "node:fs";
 import { createRequire } from "node:module";
 import { dirname, join } from "node:path";
@@ -27,6 +29,15 @@ const assets = {
 };
 
 rmSync(out, { recursive: true, force: true });
+await build({
+  entryPoints: { "cgahand-client": join(here, "src", "cgahand-client.js") },
+  outdir: out,
+  bundle: true,
+  format: "esm",
+  target: "es2022",
+  sourcemap: true,
+  logLevel: "warning",
+});
 const versions = {};
 for (const [pkg, files] of Object.entries(assets)) {
   const root = dirname(require.resolve(`${pkg}/package.json`));

@@ -77,6 +77,7 @@ def test_dockerignore_keeps_the_context_small():
         "web/package.json",
         "web/package-lock.json",
         "web/build.mjs",
+        "web/src",
     }
     copied = set(re.findall(r"^COPY (?!--from)(.+) \S+$", DOCKERFILE.read_text(), flags=re.M))
     names = {n for line in copied for n in line.split()}
