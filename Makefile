@@ -31,7 +31,8 @@ $(WEB_BUILT): web/package.json web/package-lock.json web/build.mjs $(wildcard we
 		cd web && npm ci --ignore-scripts --no-audit --no-fund && npm run build; \
 	else \
 		echo "make: npm not found, so the web assets are not built: /docs and /redoc" \
-			"answer 503 until they are. Install node 20+ with npm, then run 'make web'." >&2; \
+			"answer 503 and /static/cgahand-client.js is missing until they are." \
+			"Install node 20+ with npm, then run 'make web'." >&2; \
 	fi
 
 web: $(WEB_BUILT)
