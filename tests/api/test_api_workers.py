@@ -145,9 +145,12 @@ def test_a_session_is_created_on_a_live_worker_when_its_worker_stalls(healthy):
 def test_readyz_is_503_while_no_worker_can_take_work(healthy):
     engines = _engines(healthy)
     with stopped(*(w.pid for w in engines.workers)):
-        # idle workers are pinged: both are found stalled, killed and restarted
-        assert eventually(lambda: healthy.get("/readyz").status_code == 503, 10.0)
-        body = assert_problem(healthy.get("/readyz"), 503, contains="no engine worker")
+        # idle workers are pinged: both are found stalled, killed and restarted (the
+        # 503 itself is checked: a replacement may be ready by the next request)
+        answers = []
+        assert eventually(lambda: answers.append(healthy.get("/readyz")) or
+                          answers[-1].status_code == 503, 10.0)  # fmt: skip
+        body = assert_problem(answers[-1], 503, contains="no engine worker")
         assert body["instance"] == "/readyz"
         r = healthy.post("/v1/sessions", json={"objects": SPHERE})
         if r.status_code == 503:  # unless a replacement is ready already
