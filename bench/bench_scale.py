@@ -52,11 +52,20 @@ class Client:
     def __init__(self, port: int) -> None:
         self.conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
         self.frame = 0
+        self.reconnects = 0
 
     def call(self, method: str, path: str, body: bytes | None = None, status: int = 200):
         headers = {"Content-Type": "application/json"} if body is not None else {}
-        self.conn.request(method, path, body=body, headers=headers)
-        reply = self.conn.getresponse()
+        try:
+            self.conn.request(method, path, body=body, headers=headers)
+            reply = self.conn.getresponse()
+        except (BrokenPipeError, ConnectionResetError, http.client.RemoteDisconnected):
+            # the server closed a connection left idle past its keep-alive timeout while
+            # the other cases ran: open another, as a client would
+            self.conn.close()
+            self.reconnects += 1
+            self.conn.request(method, path, body=body, headers=headers)
+            reply = self.conn.getresponse()
         data = reply.read()
         if reply.status != status:
             raise SystemExit(f"{method} {path}: {reply.status} {data[:300]!r}")
@@ -96,6 +105,7 @@ def per_frame_cost(memory: Server, shared: list[Server], frames: int, rounds: in
         for name in names[r % len(names):] + names[: r % len(names)]:
             medians[name].append(_latency(cases[name], sessions[name], frames))
     anchor = medians["in memory"]
+    reconnects = sum(c.reconnects for clients in cases.values() for c in clients)
     print(f"per-frame round trip, {frames} frames x {rounds} rounds (median of round medians;")
     print("added: the median over rounds of the round's difference to in memory):")
     for name, values in medians.items():
@@ -105,6 +115,8 @@ def per_frame_cost(memory: Server, shared: list[Server], frames: int, rounds: in
             diff = statistics.median(v - a for v, a in zip(values, anchor, strict=True))
             added = f"   added {diff:+.3f} ms"
         print(f"  {name:<24} {m:7.3f} ms  (rounds {min(values):.3f}-{max(values):.3f}){added}")
+    if reconnects:
+        print(f"  ({reconnects} connection(s) closed by a server while idle were opened again)")
 
 
 def _stream(port: int, seconds: float, counts: list[int], k: int, start: threading.Event):
