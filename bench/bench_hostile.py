@@ -30,27 +30,19 @@ import http.client
 import json
 import socket
 import statistics
-import struct
 import sys
 import threading
 import time
 
 import numpy as np
 import websockets.sync.client as ws_client
-from bench_http import Server, new_session
+from bench_http import ROOT, Server, new_session
 from procstats import load_average, peak_rss, reset_peak, rss, tree
 
+sys.path.append(str(ROOT / "tests"))  # after the packages: tests/service would shadow them
+from gltf_support import glb
+
 MB = 1e6
-
-
-def _glb(doc: dict, binary: bytes = b"") -> bytes:
-    text = json.dumps(doc).encode()
-    text += b" " * (-len(text) % 4)
-    out = struct.pack("<II", len(text), 0x4E4F534A) + text
-    if binary:
-        binary += b"\0" * (-len(binary) % 4)
-        out += struct.pack("<II", len(binary), 0x004E4942) + binary
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(out)) + out
 
 
 def _multipart(fields: dict[str, str], filename: str, data: bytes) -> tuple[bytes, str]:
@@ -107,10 +99,10 @@ def hostile_files() -> dict[str, tuple[str, bytes]]:
     }  # fmt: skip
     deep = b'{"asset": {"version": "2.0"}, "extras": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"
     return {
-        "object GLB, count 2e8": ("object", _glb(big_object)),
-        "object GLB, 3,000 instances": ("object", _glb(instanced, triangles)),
-        "hand GLB, count 2e8": ("hand", _glb(big_hand)),
-        "hand GLB, count 1e15": ("hand", _glb(absurd)),
+        "object GLB, count 2e8": ("object", glb(big_object)),
+        "object GLB, 3,000 instances": ("object", glb(instanced, triangles)),
+        "hand GLB, count 2e8": ("hand", glb(big_hand)),
+        "hand GLB, count 1e15": ("hand", glb(absurd)),
         "hand glTF, depth 100,000": ("hand", deep),
     }
 

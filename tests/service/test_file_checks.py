@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
+from gltf_support import glb
 from memory_support import MB, peak_growth
 
 from service.errors import InvalidInput
@@ -33,16 +34,6 @@ pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
 HUGE = 200_000_000  # elements: 2.4 GB of float32 VEC3
 BOUND = 32 * MB  # what any of these calls may add to the process, at most
-
-
-def glb(doc: dict, binary: bytes = b"") -> bytes:
-    text = json.dumps(doc).encode()
-    text += b" " * (-len(text) % 4)
-    out = struct.pack("<II", len(text), 0x4E4F534A) + text
-    if binary:
-        binary += b"\0" * (-len(binary) % 4)
-        out += struct.pack("<II", len(binary), 0x004E4942) + binary
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(out)) + out
 
 
 def object_doc(count: int) -> dict:
