@@ -70,7 +70,10 @@ def hand_doc(count: int) -> dict:
 
 
 def refused(call, match: str) -> int:
-    """Run ``call``, expect InvalidInput matching ``match``; the peak memory growth."""
+    """Run ``call``, expect InvalidInput matching ``match``; the peak memory growth of
+    a second run (the first imports what the path needs, when the test runs alone)."""
+    with pytest.raises(InvalidInput, match=match):
+        call()
     with peak_growth() as growth, pytest.raises(InvalidInput, match=match):
         call()
     return growth.bytes
