@@ -8,8 +8,16 @@ from api.engine.pool import Engines
 from api.metrics import Metrics
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
+from api.watch import Watchers
 
-__all__ = ["get_engines", "get_hands", "get_metrics", "get_objects", "get_settings"]
+__all__ = [
+    "get_engines",
+    "get_hands",
+    "get_metrics",
+    "get_objects",
+    "get_settings",
+    "get_watchers",
+]
 
 # ``async`` because they never block: FastAPI runs a sync dependency in the thread
 # pool, a hop that costs more than the lookup.
@@ -34,3 +42,8 @@ async def get_metrics(conn: HTTPConnection) -> Metrics:
 async def get_engines(conn: HTTPConnection) -> Engines:
     """What makes the sessions' engines: the engine workers, or this process."""
     return conn.app.state.engines
+
+
+async def get_watchers(conn: HTTPConnection) -> Watchers:
+    """The viewers of the live sessions (:mod:`api.watch`)."""
+    return conn.app.state.watchers

@@ -11,7 +11,8 @@ its errors): whenever the fast path is not sure of the answer it hands the reque
 body included, to the application, which answers exactly as if the fast path were
 not there:
 
-* another method or path, a content type other than JSON;
+* another method or path, a query string (``?include=mesh``), a content type other
+  than JSON;
 * a body over :data:`api.bodies.INLINE_BYTES` (the application validates it in a bulk
   worker, off the event loop);
 * an unknown or expired session;
@@ -41,6 +42,7 @@ from api.frames import run_frame_async
 from api.problems import ApiProblem, problem_response
 from api.schemas.frames import FrameIn
 from api.sessions import SessionStore
+from api.watch import Watchers
 
 __all__ = ["FramePostFastPath"]
 
@@ -70,21 +72,25 @@ class FramePostFastPath:
     route : starlette Route
         The application's route of the endpoint (``POST
         /v1/sessions/{session_id}/frames``): the fast path takes the requests it
-        matches fully (path and method), and its one path parameter is the session id.
+        matches fully (path and method) without a query (``?include=mesh`` is the
+        route's), and its one path parameter is the session id.
+    watchers : Watchers
+        The viewers of the sessions (:mod:`api.watch`).
     """
 
-    def __init__(self, app: ASGIApp, sessions, route: Route) -> None:
+    def __init__(self, app: ASGIApp, sessions, route: Route, watchers: Watchers) -> None:
         if len(route.param_convertors) != 1:
             raise ValueError(f"expected a route with one path parameter, got {route.path!r}")
         self.app = app
         self.sessions = sessions
         self.route = route
+        self.watchers = watchers
         (self.parameter,) = route.param_convertors
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         match, child = self.route.matches(scope)
         store: SessionStore | None = self.sessions() if match is Match.FULL else None
-        if store is None or not _is_json(scope):
+        if store is None or scope.get("query_string") or not _is_json(scope):
             await self.app(scope, receive, send)
             return
         body, end = await _read_body(receive)
@@ -106,7 +112,8 @@ class FramePostFastPath:
         except ValidationError:
             raise _Declined from None
         try:
-            result = await run_frame_async(store.get(session_id, fresh=False), frame)
+            entry = store.get(session_id, fresh=False)
+            result = await run_frame_async(entry, frame, watchers=self.watchers)
         except ApiProblem as exc:
             return problem_response(
                 exc.status, exc.detail, slug=exc.slug, instance=path, headers=exc.headers

@@ -57,6 +57,7 @@ from api.security import ApiKeyMiddleware, install_key_redaction, require_api_ke
 from api.sessions import SessionStore
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog, StoreUnavailable, open_store, store_label
+from api.watch import Watchers
 from service.warmup import warm_up
 
 __all__ = ["API_PREFIX", "OPENAPI_EXTRA_MODELS", "VERSION", "create_app", "frames_route"]
@@ -224,6 +225,7 @@ def _add_middleware(app: FastAPI, settings: Settings) -> None:
         FramePostFastPath,
         sessions=lambda: getattr(app.state, "sessions", None),
         route=frames_route(),
+        watchers=app.state.watchers,
     )
     # a bug anywhere inside is a 500 problem on a connection that stays usable, with
     # the CORS headers and counted by the metrics
@@ -289,6 +291,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.metrics = _metrics(app)
+    app.state.watchers = Watchers()
     install_problem_handlers(app)
     app.add_exception_handler(StoreUnavailable, _on_store_unavailable)
     _mount_routers(app)

@@ -41,7 +41,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 
-from api.engine.sessions import EngineLost, EngineSession
+from api.engine.sessions import EngineLost, EngineSession, FrameJson
 from api.problems import ApiProblem
 from service.errors import NotFound
 
@@ -89,16 +89,20 @@ class SessionEntry:
     def frames(self) -> int:
         return self.engine.frames
 
-    def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    def process_json(self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+                     ) -> FrameJson:  # fmt: skip
         """Run one frame (a plain dict) through the engine session, from a thread: the
-        result's JSON, with ``extra`` keys added. A frame is a use (:meth:`touch`)."""
-        data = self.engine.process_json(frame, extra)
+        result's JSON, with ``extra`` keys added, and the skinned mesh's when ``mesh``.
+        A frame is a use (:meth:`touch`)."""
+        data = self.engine.process_json(frame, extra, mesh)
         self.touch()
         return data
 
-    async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    async def process_json_async(
+        self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+    ) -> FrameJson:
         """:meth:`process_json` from a coroutine, without blocking the event loop."""
-        data = await self.engine.process_json_async(frame, extra)
+        data = await self.engine.process_json_async(frame, extra, mesh)
         self.touch()
         return data
 

@@ -67,7 +67,7 @@ from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 from starlette.concurrency import run_in_threadpool
 
-from api.engine.sessions import EngineLost, LocalSession, result_json
+from api.engine.sessions import EngineLost, FrameJson, LocalSession, result_json
 from api.problems import ApiProblem
 from api.sessions import unknown_session
 from api.state_codec import StateFormatError, decode_state, encode_state
@@ -220,11 +220,14 @@ class SharedSessionEntry:
         snap, self._snapshot = self._snapshot, None
         return snap
 
-    def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
-        return self.store.run(self, lambda session: result_json(session, frame, extra))
+    def process_json(self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+                     ) -> FrameJson:  # fmt: skip
+        return self.store.run(self, lambda session: result_json(session, frame, extra, mesh))
 
-    async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
-        return await run_in_threadpool(self.process_json, frame, extra)
+    async def process_json_async(
+        self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+    ) -> FrameJson:
+        return await run_in_threadpool(self.process_json, frame, extra, mesh)
 
     def summary(self) -> dict:
         return self.store.run(self, Session.summary, commit=False)

@@ -12,6 +12,7 @@ millimetres and the rounding of angles and timings are decided here.
 
 from __future__ import annotations
 
+import base64
 import math
 from dataclasses import dataclass, field
 
@@ -22,6 +23,7 @@ from service.hand.transforms import rotation_quaternions
 from service.rules import GraspPair, RulesResult
 
 __all__ = [
+    "MESH_ENCODING",
     "NO_HAND_REASON",
     "FrameResult",
     "contact_dict",
@@ -29,6 +31,7 @@ __all__ = [
     "frame_dict",
     "gesture_dict",
     "grasp_pair_dict",
+    "mesh_dict",
     "near_dict",
     "pose_dict",
     "posture_dict",
@@ -46,7 +49,9 @@ class FrameResult:
     hand), ``contacts`` and ``near`` hold :class:`service.collision.Contact` and
     :class:`service.collision.NearSegment` records, ``fit`` a
     :class:`service.hand.fit.FitReport` (None when the model was used as it is),
-    ``objects`` the placed objects' JSON (``object_id``, ``held``, ``pose``).
+    ``objects`` the placed objects' JSON (``object_id``, ``held``, ``pose``), ``skin``
+    the skinned vertices ``(V, 3)`` (None for a frame without a hand; only
+    :func:`mesh_dict` puts them in JSON, when a client asks for them).
     """
 
     frame: int
@@ -63,19 +68,22 @@ class FrameResult:
     events: list[dict] = field(default_factory=list)
     stability: dict | None = None
     tracking: dict | None = None
+    skin: np.ndarray | None = field(default=None, repr=False)  # (V, 3) skinned vertices
 
     @property
     def valid(self) -> bool:
         return self.rules.valid
 
-    def as_dict(self) -> dict:
+    def as_dict(self, mesh: bool = False) -> dict:
         """:func:`frame_dict` of this result."""
-        return frame_dict(self)
+        return frame_dict(self, mesh)
 
 
-def frame_dict(result: FrameResult) -> dict:
-    """The JSON form of one frame's result (the HTTP contract's result record)."""
-    return {
+def frame_dict(result: FrameResult, mesh: bool = False) -> dict:
+    """The JSON form of one frame's result (the HTTP contract's result record), with
+    the skinned vertices as its last member ``mesh`` (:func:`mesh_dict`) when
+    ``mesh``."""
+    out = {
         "frame": result.frame,
         "timestamp_ms": result.timestamp_ms,
         "hand_state": result.hand_state,
@@ -92,6 +100,28 @@ def frame_dict(result: FrameResult) -> dict:
         "stability": result.stability,
         "tracking": result.tracking,
         "timing_ms": {k: round(v, 4) for k, v in result.timing_ms.items()},
+    }
+    if mesh:
+        out["mesh"] = mesh_dict(result.skin)
+    return out
+
+
+#: How :func:`mesh_dict` encodes the vertices.
+MESH_ENCODING = "float32-le-base64"
+
+
+def mesh_dict(skin: np.ndarray | None) -> dict | None:
+    """The result's ``mesh``: the skinned vertices ``(V, 3)`` as little-endian float32
+    ``x, y, z`` triples in base64 (12 bytes a vertex before base64, against about 60 as
+    JSON numbers; float32 keeps 0.01 mm at arm's length), in the model's vertex order
+    (its faces: ``GET /v1/hands/{id}?include_mesh=true``). None without a hand."""
+    if skin is None:
+        return None
+    data = np.ascontiguousarray(skin, dtype="<f4").tobytes()
+    return {
+        "encoding": MESH_ENCODING,
+        "vertex_count": len(skin),
+        "vertices": base64.b64encode(data).decode("ascii"),
     }
 
 

@@ -72,6 +72,7 @@ class Evaluation:
     per_object: dict[str, RulesResult]
     primary: RulesResult
     timing: dict[str, float]
+    skin: np.ndarray  # (V, 3) the skinned vertices
 
     def result(
         self, frame: int, timestamp_ms, state: str, objects: list[dict], tracking=None, **extra
@@ -92,6 +93,7 @@ class Evaluation:
             timing_ms=self.timing,
             fit=self.hand.fit,
             tracking=tracking,
+            skin=self.skin,
             **extra,
         )
 
@@ -136,7 +138,9 @@ def evaluate(
     timing["collision"] = 1e3 * (t3 - t2)
     timing["gesture"] = 1e3 * (t4 - t3)
     timing["rules"] = 1e3 * (t5 - t4)
-    return Evaluation(hp, gesture, collision.contacts, collision.near, per_object, primary, timing)
+    return Evaluation(
+        hp, gesture, collision.contacts, collision.near, per_object, primary, timing, skinned
+    )
 
 
 def _rules(

@@ -100,8 +100,9 @@ class ParseReplay(Request[ParsedReplay]):
 class RunReplay(Request[dict]):
     """The recording ``job`` through a fresh session on the catalog's prepared hand and
     objects (each prepared again as it is unpickled in the worker): its results in
-    parts (comma-separated JSON bytes, none when not ``include_frames``) as they are
-    computed, then the session's summary."""
+    parts (comma-separated JSON bytes, none when not ``include_frames``; each with its
+    skinned mesh when ``include_mesh``) as they are computed, then the session's
+    summary."""
 
     job: str
     hand: PreparedHand
@@ -109,6 +110,7 @@ class RunReplay(Request[dict]):
     method: str
     thresholds: Thresholds
     include_frames: bool
+    include_mesh: bool = False
 
 
 @dataclass(frozen=True)

@@ -115,7 +115,7 @@ class BulkHandler(Handler):
         size, sent = 0, time.monotonic()
         for result in replay_results(session, recording):
             if request.include_frames:
-                batch.append(json_bytes(result.as_dict()))
+                batch.append(json_bytes(result.as_dict(request.include_mesh)))
                 size += len(batch[-1])
             now = time.monotonic()
             if size >= PART_BYTES or now - sent >= PART_INTERVAL_S:

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from api.engine.sessions import FrameJson
 from api.workers.protocol import Request
 from service.thresholds import Thresholds
 
@@ -64,20 +65,22 @@ class CreateSession(Request[None]):
 
 @dataclass(frozen=True)
 class FrameReply:
-    """A frame's result as JSON bytes, and the frames the session has processed."""
+    """A frame's result (and mesh) as JSON bytes, and the frames the session has
+    processed."""
 
-    json: bytes
+    json: FrameJson
     frames: int
 
 
 @dataclass(frozen=True)
 class RunFrame(Request[FrameReply]):
     """One validated frame (a plain dict) through ``session``; ``extra`` keys are
-    added to its result."""
+    added to its result; ``mesh``: the skinned mesh's JSON as well."""
 
     session: str
     frame: dict[str, Any]
     extra: dict[str, Any] | None = None
+    mesh: bool = False
 
 
 @dataclass(frozen=True)

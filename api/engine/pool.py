@@ -40,7 +40,13 @@ from api.engine.messages import (
     GetSummary,
     RunFrame,
 )
-from api.engine.sessions import EngineLost, EngineSession, EngineTimeout, LocalEngines
+from api.engine.sessions import (
+    EngineLost,
+    EngineSession,
+    EngineTimeout,
+    FrameJson,
+    LocalEngines,
+)
 from api.engine.worker import engine_main
 from api.workers.pool import NoWorker, PooledWorkers, WorkerPool
 from api.workers.process import WorkerProcess, WorkerStalled, WorkerStopped
@@ -87,17 +93,20 @@ class RemoteSession(EngineSession):
         except WorkerStopped:
             raise EngineLost(_LOST) from None
 
-    def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    def process_json(self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+                     ) -> FrameJson:  # fmt: skip
         with self._answers():
-            reply = self._worker.call(RunFrame(self._sid, dict(frame), extra))
+            reply = self._worker.call(RunFrame(self._sid, dict(frame), extra, mesh))
         self._frames = reply.frames
         return reply.json
 
-    async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    async def process_json_async(
+        self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+    ) -> FrameJson:
         """The frame awaited on the event loop (no lock: the worker runs its requests
         one at a time, in the order they were sent)."""
         with self._answers():
-            reply = await self._worker.call_async(RunFrame(self._sid, dict(frame), extra))
+            reply = await self._worker.call_async(RunFrame(self._sid, dict(frame), extra, mesh))
         self._frames = reply.frames
         return reply.json
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import abc
 import threading
 from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 from starlette.concurrency import run_in_threadpool
 
@@ -25,12 +26,14 @@ from api.workers.pool import NoWorkers
 from service.errors import NotFound
 from service.pipeline import PlacedObject, Session
 from service.prepared import PreparedHand
+from service.results import mesh_dict
 from service.thresholds import Thresholds
 
 __all__ = [
     "EngineLost",
     "EngineSession",
     "EngineTimeout",
+    "FrameJson",
     "LocalEngines",
     "LocalSession",
     "result_json",
@@ -59,12 +62,31 @@ class EngineTimeout(ApiProblem):
         return (type(self), (self.timeout_s, self.retry_after_s))
 
 
-def result_json(engine: Session, frame: Mapping, extra: dict | None = None) -> bytes:
-    """One frame through an engine session: the result's JSON, ``extra`` keys added."""
-    result = engine.process(frame).as_dict()
+class FrameJson(NamedTuple):
+    """A frame's result as JSON bytes, and the JSON of its skinned mesh
+    (:func:`service.results.mesh_dict`) when it was asked for."""
+
+    result: bytes
+    mesh: bytes | None = None
+
+    def with_mesh(self) -> bytes:
+        """The result with the mesh as its last member ``"mesh"`` (the result alone
+        when there is none); ``result`` is a compact JSON object, so this is a splice."""
+        if self.mesh is None:
+            return self.result
+        return b"".join((self.result[:-1], b',"mesh":', self.mesh, b"}"))
+
+
+def result_json(
+    engine: Session, frame: Mapping, extra: dict | None = None, mesh: bool = False
+) -> FrameJson:
+    """One frame through an engine session: the result's JSON, ``extra`` keys added,
+    and its mesh's JSON when ``mesh``."""
+    result = engine.process(frame)
+    data = result.as_dict()
     if extra:
-        result.update(extra)
-    return json_bytes(result)
+        data.update(extra)
+    return FrameJson(json_bytes(data), json_bytes(mesh_dict(result.skin)) if mesh else None)
 
 
 class EngineSession(abc.ABC):
@@ -83,12 +105,15 @@ class EngineSession(abc.ABC):
         """The session is gone with the worker that held it."""
 
     @abc.abstractmethod
-    def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    def process_json(self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+                     ) -> FrameJson:  # fmt: skip
         """One validated frame (a plain dict), from a thread: the result's JSON with
-        ``extra`` keys added."""
+        ``extra`` keys added, and the skinned mesh's when ``mesh``."""
 
     @abc.abstractmethod
-    async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    async def process_json_async(
+        self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+    ) -> FrameJson:
         """:meth:`process_json` from a coroutine, without blocking the event loop."""
 
     @abc.abstractmethod
@@ -115,13 +140,16 @@ class LocalSession(EngineSession):
     def lost(self) -> bool:
         return False
 
-    def process_json(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    def process_json(self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+                     ) -> FrameJson:  # fmt: skip
         with self._lock:
-            return result_json(self.engine, frame, extra)
+            return result_json(self.engine, frame, extra, mesh)
 
-    async def process_json_async(self, frame: Mapping, extra: dict | None = None) -> bytes:
+    async def process_json_async(
+        self, frame: Mapping, extra: dict | None = None, mesh: bool = False
+    ) -> FrameJson:
         """The frame in the thread pool (the engine holds the GIL for most of it)."""
-        return await run_in_threadpool(self.process_json, frame, extra)
+        return await run_in_threadpool(self.process_json, frame, extra, mesh)
 
     def summary(self) -> dict:
         with self._lock:

@@ -96,7 +96,8 @@ class EngineHandler(Handler):
 
     def frame(self, request: RunFrame, emit: Emit) -> FrameReply:
         engine = self._engine(request.session)
-        return FrameReply(result_json(engine, request.frame, request.extra), engine.frames)
+        reply = result_json(engine, request.frame, request.extra, request.mesh)
+        return FrameReply(reply, engine.frames)
 
     def summary(self, request: GetSummary, emit: Emit) -> dict:
         return self._engine(request.session).summary()

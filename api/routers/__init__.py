@@ -4,8 +4,15 @@ Adding a resource (``/v1/validate``, ``/v1/sessions``, ``/v1/replay``) is a modu
 with a ``router`` and one entry in ``V1_ROUTERS``.
 """
 
-from api.routers import hands, health, objects, replay, sessions, validate
+from api.routers import hands, health, objects, replay, sessions, validate, watch
 
 __all__ = ["V1_ROUTERS", "health"]
 
-V1_ROUTERS = (objects.router, hands.router, validate.router, sessions.router, replay.router)
+V1_ROUTERS = (
+    objects.router,
+    hands.router,
+    validate.router,
+    sessions.router,
+    watch.router,
+    replay.router,
+)

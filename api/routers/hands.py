@@ -4,17 +4,25 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Depends, File, Form, Request, Response, UploadFile, status
+from fastapi import APIRouter, Depends, File, Form, Query, Request, Response, UploadFile, status
 from starlette.concurrency import run_in_threadpool
 
 from api.bulk.messages import HandFromFile
 from api.deps import get_hands
 from api.problems import problem_responses
 from api.schemas.common import NAME_PATTERN
-from api.schemas.hands import HAND_FILE_TYPES, HandDetail, HandList, HandOut, RestJoint
+from api.schemas.hands import (
+    HAND_FILE_TYPES,
+    HandDetail,
+    HandList,
+    HandMesh,
+    HandOut,
+    RestJoint,
+)
 from api.stores import HandCatalog, HandEntry
 from api.uploads import file_type_of, media_type, unsupported_media
 from service.hand import JOINT_NAMES
+from service.hand.joints import SEGMENT_LABELS
 
 __all__ = ["router"]
 
@@ -113,7 +121,15 @@ def list_hands(hands: Annotated[HandCatalog, Depends(get_hands)]) -> HandList:
     summary="Get a hand model",
     responses=problem_responses(401, 404, 422),
 )
-def get_hand(hand_id: str, hands: Annotated[HandCatalog, Depends(get_hands)]) -> HandDetail:
+def get_hand(
+    hand_id: str,
+    hands: Annotated[HandCatalog, Depends(get_hands)],
+    include_mesh: Annotated[
+        bool, Query(description="add the skin: rest vertices, faces, segment labels")
+    ] = False,
+) -> HandDetail:
+    """The hand's rest skeleton; with ``include_mesh=true`` its skin too, which the
+    ``mesh`` of results (``include=mesh``) gives skinned frame by frame."""
     entry = hands.get(hand_id)
     positions = entry.model.rest_positions().tolist()
     radii = entry.model.joint_radius.tolist()
@@ -121,7 +137,17 @@ def get_hand(hand_id: str, hands: Annotated[HandCatalog, Depends(get_hands)]) ->
         name: RestJoint(position=p, radius=r)
         for name, p, r in zip(JOINT_NAMES, positions, radii, strict=True)
     }
-    return hand_out(entry, HandDetail, rest_joints=rest)
+    mesh = None
+    if include_mesh:
+        model = entry.model
+        mesh = HandMesh(
+            vertices=model.vertices.tolist(),
+            faces=model.faces.tolist(),
+            labels=list(SEGMENT_LABELS),
+            vertex_labels=model.vertex_labels.tolist(),
+            face_labels=model.face_labels.tolist(),
+        )
+    return hand_out(entry, HandDetail, rest_joints=rest, mesh=mesh)
 
 
 @router.delete(

@@ -27,6 +27,7 @@ from api.problems import problem_responses
 from api.replay_input import JSONL_TYPES, ReplayForm
 from api.responses import json_bytes
 from api.scene import Scene, resolve_scene
+from api.schemas.results import Include, wants_mesh
 from api.schemas.sessions import ReplayRequest, ReplayResult
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
@@ -114,11 +115,12 @@ async def _recording(request: Request) -> tuple[str, bytes, ReplayForm | None]:
     raise unsupported_media(media, "application/json, application/x-ndjson or multipart/form-data")
 
 
-async def _run(job, job_id: str, scene: Scene, include_frames: bool, spool) -> dict:
+async def _run(job, job_id: str, scene: Scene, include: tuple[bool, bool], spool) -> dict:
     """Run the parsed recording in its worker on the scene's prepared hand and objects,
-    its results written to ``spool`` as they come (comma-separated); the summary."""
+    its results written to ``spool`` as they come (comma-separated); the summary.
+    ``include``: the frames' results, and their meshes."""
     run = RunReplay(
-        job_id, scene.hand, tuple(scene.objects), scene.skinning, scene.thresholds, include_frames
+        job_id, scene.hand, tuple(scene.objects), scene.skinning, scene.thresholds, *include
     )
     parts = job.stream(run, timeout_s=BULK_TIMEOUT_S)
     first, summary = True, {}
@@ -146,6 +148,7 @@ async def replay(
     include_frames: Annotated[
         bool, Query(description="false: only the summary (for long recordings)")
     ] = True,
+    include: Include = None,
 ) -> Response:
     """Per-frame results and the summary: grasp start / release events, frames valid,
     time to grasp, contacts per segment.
@@ -175,7 +178,8 @@ async def replay(
             except BaseException:
                 await job.call(DropReplay(parsed.job))
                 raise
-            summary = await _run(job, parsed.job, scene, include_frames, spool)
+            wanted = (include_frames, wants_mesh(include))
+            summary = await _run(job, parsed.job, scene, wanted, spool)
     except BaseException:
         spool.close()
         raise

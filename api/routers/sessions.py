@@ -8,7 +8,8 @@ WebSocket protocol (``/v1/sessions/{id}/stream``; the API key as a header or
   streaming);
 - each client message (text, or binary UTF-8) is one frame, the JSON of
   ``POST /v1/sessions/{id}/frames``; each answer is one text message: the frame's
-  result with ``"type": "result"`` added, in order, one frame in flight per socket;
+  result with ``"type": "result"`` added (and the skinned hand, ``mesh``, with
+  ``?include=mesh``), in order, one frame in flight per socket;
   a frame whose ``hand`` is null or absent is a frame the hand was not tracked in
   (see ``POST /v1/sessions/{id}/frames``);
 - a message that is not JSON or not a valid frame is answered with ``{"type":
@@ -30,21 +31,33 @@ from fastapi import APIRouter, Depends, Response, WebSocket, status
 from starlette.websockets import WebSocketDisconnect
 
 from api.bodies import json_body, json_request_body, parse_json
-from api.deps import get_engines, get_hands, get_objects, get_settings
+from api.deps import get_engines, get_hands, get_objects, get_settings, get_watchers
 from api.engine.pool import Engines
 from api.engine.sessions import EngineLost, EngineTimeout
 from api.frames import run_frame, run_frame_async
 from api.problems import ApiProblem, problem_body, problem_responses
 from api.responses import JsonBytesResponse, json_bytes
 from api.scene import get_sessions, resolve_scene
-from api.schemas.frames import FrameIn, FrameResult
+from api.schemas.frames import FrameIn
+from api.schemas.results import FrameResult, Include, wants_mesh
 from api.schemas.sessions import SessionCreate, SessionDetail, SessionOut
 from api.sessions import SessionEntry, SessionStore, iso_time, unknown_session
 from api.settings import Settings
 from api.stores import HandCatalog, ObjectCatalog
+from api.watch import Watchers
 from service.errors import InvalidInput, NotFound
 
-__all__ = ["WS_CLOSE_TOO_BIG", "WS_CLOSE_TRY_AGAIN", "WS_CLOSE_UNKNOWN_SESSION", "router"]
+__all__ = [
+    "WS_CLOSE_TOO_BIG",
+    "WS_CLOSE_TRY_AGAIN",
+    "WS_CLOSE_UNKNOWN_SESSION",
+    "Store",
+    "Watching",
+    "close_reason",
+    "problem_message",
+    "router",
+    "session_out",
+]
 
 log = logging.getLogger("cgahand.api")
 
@@ -56,6 +69,7 @@ WS_CLOSE_TRY_AGAIN = 1013  # the shared session store does not answer
 _RESULT = {"type": "result"}  # added to each result sent on a stream
 
 Store = Annotated[SessionStore, Depends(get_sessions)]
+Watching = Annotated[Watchers, Depends(get_watchers)]
 
 
 def session_out(entry: SessionEntry, cls: type[SessionOut] = SessionOut, **extra) -> SessionOut:
@@ -133,7 +147,11 @@ def create_session(
     openapi_extra=json_request_body(FrameIn),
 )
 def post_frame(
-    session_id: str, frame: Annotated[FrameIn, Depends(json_body(FrameIn))], store: Store
+    session_id: str,
+    frame: Annotated[FrameIn, Depends(json_body(FrameIn))],
+    store: Store,
+    watchers: Watching,
+    include: Include = None,
 ) -> Response:
     """The frame's result, with the hand's state over time and the session's events.
 
@@ -149,9 +167,12 @@ def post_frame(
     been unseen for longer than ``tracking_loss_ms`` (measured in timestamps, whether
     hand-less frames came or none at all), the next frame carries a ``tracking_lost``
     event and the release of every held object (reason ``tracking lost``).
+
+    ``include=mesh`` adds the skinned hand (``mesh``).
     """
     entry = store.get(session_id, fresh=False)  # a shared store checks it at the commit
-    return Response(run_frame(entry, frame), media_type="application/json")
+    data = run_frame(entry, frame, mesh=wants_mesh(include), watchers=watchers)
+    return Response(data, media_type="application/json")
 
 
 @router.get(
@@ -195,7 +216,7 @@ def _error(
     return json_bytes({**body, "type": "error", **extra}).decode("utf-8")
 
 
-def _problem_error(problem: ApiProblem) -> str:
+def problem_message(problem: ApiProblem) -> str:
     extra = {}
     if problem.headers and "Retry-After" in problem.headers:
         extra["retry_after"] = int(problem.headers["Retry-After"])
@@ -203,7 +224,7 @@ def _problem_error(problem: ApiProblem) -> str:
     return _error(problem.status, problem.detail, errors, problem.error_count, **extra)
 
 
-def _reason(text: str) -> str:
+def close_reason(text: str) -> str:
     """A close reason fits in 123 bytes."""
     data = text.encode("utf-8")
     return text if len(data) <= 123 else data[:120].decode("utf-8", "ignore") + "..."
@@ -223,19 +244,21 @@ async def _parse(websocket: WebSocket, data: str | bytes) -> FrameIn | str:
                 errors=items,
                 error_count=problem.error_count,
             )
-        return _problem_error(problem)
+        return problem_message(problem)
 
 
-async def _frame_reply(entry: SessionEntry, frame: FrameIn) -> tuple[str, str | None]:
+async def _frame_reply(
+    entry: SessionEntry, frame: FrameIn, mesh: bool, watchers: Watchers
+) -> tuple[str, str | None]:
     """A stream's answer to a frame, and the close reason when the session is gone."""
     try:
-        data = await run_frame_async(entry, frame, _RESULT)
+        data = await run_frame_async(entry, frame, _RESULT, mesh=mesh, watchers=watchers)
     except EngineLost as exc:
         return _error(404, str(exc)), str(exc)
     except EngineTimeout as exc:  # the worker is restarted: the session is gone
-        return _problem_error(exc), exc.detail
+        return problem_message(exc), exc.detail
     except ApiProblem as exc:  # e.g. the shared session store does not answer
-        return _problem_error(exc), None
+        return problem_message(exc), None
     except InvalidInput as exc:
         return _error(422, str(exc)), None
     except Exception as exc:  # a bug: logged, the socket stays usable
@@ -250,17 +273,20 @@ async def stream(
     session_id: str,
     store: Store,
     settings: Annotated[Settings, Depends(get_settings)],
+    watchers: Watching,
+    include: Include = None,
 ) -> None:
     """One frame per message in, one result per message out (see the module doc)."""
+    mesh = wants_mesh(include)
     await websocket.accept()
     try:
         entry = store.get(session_id, touch=True)
     except NotFound as exc:
-        await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(str(exc)))
+        await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=close_reason(str(exc)))
         return
     except ApiProblem as exc:  # the shared session store does not answer: try again later
-        await websocket.send_text(_problem_error(exc))
-        await websocket.close(WS_CLOSE_TRY_AGAIN, reason=_reason(exc.detail))
+        await websocket.send_text(problem_message(exc))
+        await websocket.close(WS_CLOSE_TRY_AGAIN, reason=close_reason(exc.detail))
         return
     limit = settings.max_ws_message_bytes
     try:
@@ -289,17 +315,17 @@ async def stream(
             try:
                 gone = session_id not in store
             except ApiProblem as exc:  # the shared session store does not answer
-                await websocket.send_text(_problem_error(exc))
+                await websocket.send_text(problem_message(exc))
                 continue
             if gone:
                 detail = str(unknown_session(session_id))
                 await websocket.send_text(_error(404, detail))
-                await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(detail))
+                await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=close_reason(detail))
                 return
-            reply, close = await _frame_reply(entry, frame)
+            reply, close = await _frame_reply(entry, frame, mesh, watchers)
             await websocket.send_text(reply)
             if close is not None:
-                await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=_reason(close))
+                await websocket.close(WS_CLOSE_UNKNOWN_SESSION, reason=close_reason(close))
                 return
     except WebSocketDisconnect:
         return

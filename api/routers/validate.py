@@ -11,7 +11,8 @@ from api.deps import get_hands, get_objects
 from api.problems import problem_responses
 from api.responses import JsonBytesResponse
 from api.scene import resolve_scene
-from api.schemas.frames import FrameResult, ValidateRequest
+from api.schemas.frames import ValidateRequest
+from api.schemas.results import FrameResult, Include, wants_mesh
 from api.stores import HandCatalog, ObjectCatalog
 from service.pipeline import validate_frame
 
@@ -32,13 +33,15 @@ def validate(
     body: Annotated[ValidateRequest, Depends(json_body(ValidateRequest))],
     hands: Annotated[HandCatalog, Depends(get_hands)],
     objects: Annotated[ObjectCatalog, Depends(get_objects)],
+    include: Include = None,
 ) -> JsonBytesResponse:
     """Decide whether the hand grasps, pinches or holds any of ``objects``.
 
     ``model`` defaults to the built-in hand of ``hand.handedness``; ``skinning`` to
     ``cga``; ``thresholds`` are any subset (e.g. ``{"min_contacts": 2}``). Without
     history, ``hand_state`` is ``manipulating`` when the frame is valid, else ``free``.
-    Unknown hand or object ids are a 404 naming the id.
+    Unknown hand or object ids are a 404 naming the id. ``include=mesh`` adds the
+    skinned hand (``mesh``).
     """
     scene = resolve_scene(
         hands,
@@ -57,4 +60,4 @@ def validate(
         scene.thresholds,
         timestamp_ms=body.timestamp_ms,
     )
-    return JsonBytesResponse(result.as_dict())
+    return JsonBytesResponse(result.as_dict(wants_mesh(include)))

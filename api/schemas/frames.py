@@ -1,4 +1,4 @@
-"""Schemas of frames and their results: ``/v1/validate``, ``/v1/sessions``, ``/v1/replay``.
+"""Schemas of frames: ``/v1/validate``, ``/v1/sessions``, ``/v1/replay``.
 
 Requests check shape, lengths and finiteness at the boundary (``extra="forbid"``, no
 NaN or infinity, fixed-length vectors) and a hand's joint names (one layout of
@@ -6,9 +6,7 @@ NaN or infinity, fixed-length vectors) and a hand's joint names (one layout of
 quaternions, rigid matrices, anatomical angle ranges, a usable partial hand) is checked
 by the engine, which answers 422 with a message naming the joint. The engine gets plain dicts
 (:meth:`FrameIn.engine_frame`).
-
-Replies are documented, not validated on the way out (the routes return the engine's
-JSON as is): result objects may gain members, so they allow additional properties.
+The replies' schemas are :mod:`api.schemas.results`.
 """
 
 from __future__ import annotations
@@ -17,7 +15,6 @@ import copy
 from typing import Annotated, Any, Literal
 
 from pydantic import (
-    BaseModel,
     ConfigDict,
     Field,
     StringConstraints,
@@ -37,23 +34,13 @@ __all__ = [
     "JOINT_NAME_CHOICES",
     "MAX_FRAME_OBJECTS",
     "SKINNING_METHODS",
-    "Contact",
     "FrameIn",
-    "FrameResult",
-    "GestureOut",
-    "GraspPair",
     "HandIn",
     "JointPose",
-    "NearSegment",
     "ObjectPlacement",
-    "ObjectState",
-    "OpenModel",
     "Pose",
-    "PoseOut",
-    "PostureOut",
     "Skinning",
     "ThresholdsIn",
-    "TrackingOut",
     "ValidateRequest",
     "frames_handedness",
 ]
@@ -439,152 +426,3 @@ class ValidateRequest(FrameIn):
 def frames_handedness(frames: list[FrameIn]) -> str | None:
     """The handedness of the first frame that has a hand (None: no frame has one)."""
     return next((f.hand.handedness for f in frames if f.hand is not None), None)
-
-
-# -- replies ---------------------------------------------------------------------------
-
-
-class OpenModel(BaseModel):
-    """A reply object that may gain members."""
-
-    model_config = ConfigDict(extra="allow")
-
-
-class PoseOut(OpenModel):
-    position: list[float] = Field(min_length=3, max_length=3)
-    orientation: list[float] = Field(min_length=4, max_length=4, description="[x, y, z, w]")
-
-
-class PostureOut(OpenModel):
-    palm_length_mm: float = Field(description="wrist to the middle MCP joint (the unit below)")
-    curl_deg: dict[str, float] = Field(description="total flexion of each finger, degrees")
-    aperture: dict[str, float] = Field(description="thumb tip to each fingertip, palm lengths")
-    thumb_opposition: float = Field(
-        description="radial offset of the thumb tip past the index knuckle, palm lengths "
-        "(negative: in front of the palm)"
-    )
-    pinch: bool = Field(description="the posture allows a pinch")
-    power: bool = Field(description="the posture allows a grasp or a hold")
-
-
-class GestureOut(OpenModel):
-    label: str = Field(description="`grasp`, `pinch`, `hold` or `none`")
-    mismatches: dict[str, int] = Field(description="Table 1 cells missed, per template")
-    visibility: dict[str, dict[str, list[bool]]] = Field(
-        description="per finger and segment, visible in [plane 1, plane 2]"
-    )
-    posture: PostureOut | None = Field(
-        None, description="what the visibility cannot see; decides which gestures are possible"
-    )
-    reasons: list[str] = Field(default_factory=list, description="why the label is `none`")
-
-
-class Contact(OpenModel):
-    object_id: str
-    finger: str
-    segment: str | None = Field(description="`PP`, `MP`, `DP` (or null: the palm)")
-    point: list[float] = Field(min_length=3, max_length=3, description="world, metres")
-    normal: list[float] = Field(
-        min_length=3, max_length=3, description="the object's outward surface normal"
-    )
-    depth: float = Field(description="penetration depth, metres")
-    triangle_pairs: int
-
-
-class NearSegment(OpenModel):
-    object_id: str
-    finger: str
-    segment: str | None
-    distance: float = Field(description="metres, below `contact_margin`")
-
-
-class GraspPair(OpenModel):
-    fingers: list[str]
-    segments: list[str | None] = Field(default_factory=list)
-    angles_deg: list[float] = Field(description="angle of the thumb–finger line to each normal")
-    cone_deg: float = Field(description="friction cone half-angle, atan μ")
-    inside: bool
-
-
-class ObjectState(OpenModel):
-    object_id: str
-    held: bool
-    pose: PoseOut
-
-
-class TrackingOut(OpenModel):
-    input: str | None = Field(
-        None,
-        description="`joints` (some orientation given), `positions` (positions only; "
-        "frames derived), `landmarks` (MediaPipe) or `angles`; null for a frame without a "
-        "hand",
-    )
-    layout: str | None = Field(
-        None, description="`webxr`, `openxr`, `unity` or `mediapipe` (null for angles)"
-    )
-    inferred: list[str] = Field(
-        default_factory=list,
-        description="WebXR names of the joints the frame did not give, inferred from the "
-        "session's last frame or the model's rest skeleton",
-    )
-    tracked: bool = Field(True, description="this frame had a hand (sessions)")
-    since_tracked_ms: float | None = Field(
-        None, description="sessions: since the previous frame with a hand"
-    )
-    filtered: bool | None = Field(
-        None, description="sessions: the joint poses were smoothed (One Euro filter)"
-    )
-
-
-class FrameResult(OpenModel):
-    """The verdict on one frame, as :func:`service.results.frame_dict` writes it (fields
-    may be added, never removed: ``docs/ARCHITECTURE.md``, "Adding a stage")."""
-
-    frame: int
-    timestamp_ms: float | None
-    hand_state: str = Field(description="`free`, `manipulating` or `released`")
-    gesture: GestureOut
-    contacts: list[Contact]
-    near: list[NearSegment] = Field(default_factory=list)
-    grasp_pairs: list[GraspPair]
-    rules: dict[str, bool] = Field(
-        description="gesture_recognized, enough_contacts, thumb_distal_contact, friction_cone"
-    )
-    valid: bool
-    reasons: list[str]
-    objects: list[ObjectState]
-    events: list[dict[str, Any]] = Field(
-        default_factory=list,
-        description="this frame's events: `grasp_start` {object_id}; `release` {object_id, "
-        "reason: `fingers opened` | `let go` | `rules failed` | `tracking lost`}; "
-        "`tracking_lost` {last_tracked_ms, gap_ms, released} (first, when a hand unseen for "
-        "longer than `tracking_loss_ms` is given up); each with `timestamp_ms` and `frame`",
-    )
-    fit: dict[str, Any] | None = Field(
-        None,
-        description=(
-            "the hand model fitted bone by bone to the tracked skeleton (null for `angles` "
-            "hands, which use the model as it is): `residual_mm` (RMS over the tracked "
-            "bones of tracked minus model bone length), `fingertip_mm` and `fingertips_mm` "
-            "(each skinned fingertip's distance to its tracked tip joint; null when not "
-            "tracked), `bones` (bones measured), `refitted` (this frame built a new model), "
-            "`refits` (models built so far), `scale` (least-squares uniform scale of the "
-            "tracked bones to the model's) and `applied_scale` (the same of the model in use)"
-        ),
-        examples=[
-            {
-                "scale": 1.02, "applied_scale": 1.03, "residual_mm": 0.46,
-                "fingertip_mm": 0.72,
-                "fingertips_mm": {"thumb": 0.3, "index": 0.72, "middle": 0.4, "ring": 0.5,
-                                  "pinky": 0.2},
-                "bones": 24, "refitted": False, "refits": 2,
-            }
-        ],
-    )  # fmt: skip
-    tracking: TrackingOut | None = Field(
-        None,
-        description="how the hand came in (form, layout, inferred joints) and, in sessions, "
-        "whether it was tracked and smoothed",
-    )
-    stability: dict[str, Any] | None = Field(None, description="eq. 44 state (sessions)")
-    timing_ms: dict[str, float] = Field(description="per stage and `total`, milliseconds")

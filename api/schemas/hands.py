@@ -8,7 +8,7 @@ from pydantic import Field
 
 from api.schemas.common import ResponseModel
 
-__all__ = ["HAND_FILE_TYPES", "HandDetail", "HandList", "HandOut", "RestJoint"]
+__all__ = ["HAND_FILE_TYPES", "HandDetail", "HandList", "HandMesh", "HandOut", "RestJoint"]
 
 HAND_FILE_TYPES = ("glb", "gltf")
 
@@ -33,10 +33,23 @@ class RestJoint(ResponseModel):
     radius: float = Field(description="skin radius around the joint, m")
 
 
+class HandMesh(ResponseModel):
+    """The skin of a hand model: what a result's skinned ``mesh`` moves (same vertex
+    order), and which segment each vertex and triangle belongs to (a contact's
+    ``finger`` and ``segment`` name one: ``thumb-DP``; ``palm``)."""
+
+    vertices: list[list[float]] = Field(description="rest skin, model space, m")
+    faces: list[list[int]] = Field(description="triangles (vertex indices), outward")
+    labels: list[str] = Field(description="the segments: `palm`, then `<finger>-<PP|MP|DP>`")
+    vertex_labels: list[int] = Field(description="each vertex's index into `labels`")
+    face_labels: list[int] = Field(description="each triangle's index into `labels`")
+
+
 class HandDetail(HandOut):
-    """A hand model with its rest skeleton."""
+    """A hand model with its rest skeleton (and its skin, when asked for)."""
 
     rest_joints: dict[str, RestJoint]
+    mesh: HandMesh | None = Field(None, description="with `?include_mesh=true`")
 
 
 class HandList(ResponseModel):

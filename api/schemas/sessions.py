@@ -12,13 +12,11 @@ from api.schemas.frames import (
     EXAMPLE_OBJECTS,
     MAX_FRAME_OBJECTS,
     FrameIn,
-    FrameResult,
     ObjectPlacement,
-    OpenModel,
-    PoseOut,
     Skinning,
     ThresholdsIn,
 )
+from api.schemas.results import FrameResult, OpenModel, PoseOut
 
 __all__ = [
     "MAX_REPLAY_FRAMES_SCHEMA",

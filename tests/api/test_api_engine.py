@@ -193,7 +193,7 @@ def test_a_worker_prepares_an_object_when_it_receives_it(monkeypatch):
     for i in range(3):
         frame = angles_frame(1.0 - 0.02 * i, timestamp_ms=11.0 * i)
         reply = handler(RunFrame("s", frame))
-    assert json.loads(reply.json)["contacts"] and reply.frames == 3
+    assert json.loads(reply.json.result)["contacts"] and reply.frames == 3
     assert len(built) == 1
 
 

@@ -12,8 +12,10 @@ from api_support import assert_problem, make_settings
 from frames_support import angles_frame, grasp_release_frames, new_session, without_timing
 from starlette.routing import Route
 
+from api.engine.sessions import FrameJson
 from api.fast_frames import FramePostFastPath
 from api.main import create_app, frames_route
+from api.watch import Watchers
 
 
 def test_http_frames_match_the_websocket_route(client):
@@ -91,13 +93,13 @@ class _Entry:
     """A session entry whose engine answers with the frame's handedness."""
 
     def __init__(self, fail: bool = False) -> None:
-        self.fail, self.frames = fail, 0
+        self.fail, self.frames, self.id = fail, 0, "s1"
 
-    async def process_json_async(self, frame, extra=None) -> bytes:
+    async def process_json_async(self, frame, extra=None, mesh=False) -> FrameJson:
         if self.fail:
             raise ValueError("engine failure")
         self.frames += 1
-        return json.dumps({"ok": True, "hand": frame["hand"]["handedness"]}).encode()
+        return FrameJson(json.dumps({"ok": True, "hand": frame["hand"]["handedness"]}).encode())
 
 
 class _Store:
@@ -144,7 +146,7 @@ def test_the_route_is_the_applications():
 
 def test_an_accepted_frame_never_reaches_the_application():
     inner, entry = _Recorder(), _Entry()
-    app = FramePostFastPath(inner, lambda: _Store(s1=entry), ROUTE)
+    app = FramePostFastPath(inner, lambda: _Store(s1=entry), ROUTE, Watchers())
     status, body = _call(app, "POST", "/v1/sessions/s1/frames", FRAME, chunks=3)
     assert (status, json.loads(body)) == (200, {"ok": True, "hand": "right"})
     assert inner.calls == [] and entry.frames == 1
@@ -170,7 +172,7 @@ def test_everything_else_reaches_the_application_with_its_body(
 ):
     inner = _Recorder()
     entries = _Store(s1=_Entry(), bad=_Entry(fail=True))
-    app = FramePostFastPath(inner, lambda: entries if store else None, ROUTE)
+    app = FramePostFastPath(inner, lambda: entries if store else None, ROUTE, Watchers())
     status, answer = _call(app, method, path, body, chunks=2, content_type=content_type)
     assert (status, answer) == (299, b"app")
     assert inner.calls == [(path, body)]
@@ -181,12 +183,13 @@ def test_the_fast_path_takes_what_its_route_matches():
     its paths and leaves the usual one to the application."""
     route = Route("/v2/s/{sid}/in", lambda request: None, methods=["PUT"])
     inner, entry = _Recorder(), _Entry()
-    app = FramePostFastPath(inner, lambda: _Store(s1=entry), route)
+    app = FramePostFastPath(inner, lambda: _Store(s1=entry), route, Watchers())
     assert _call(app, "PUT", "/v2/s/s1/in", FRAME)[0] == 200 and entry.frames == 1
     for method, path in (("POST", "/v1/sessions/s1/frames"), ("POST", "/v2/s/s1/in")):
         assert _call(app, method, path, FRAME) == (299, b"app")
     with pytest.raises(ValueError, match="one path parameter"):
-        FramePostFastPath(inner, lambda: None, Route("/v1/frames", lambda request: None))
+        route = Route("/v1/frames", lambda request: None)
+        FramePostFastPath(inner, lambda: None, route, Watchers())
 
 
 def test_an_oversized_frame_is_a_413_and_the_session_goes_on(client_factory):

@@ -1,5 +1,6 @@
 """service.results: the result record's JSON, shaped in one place."""
 
+import base64
 import json
 
 import numpy as np
@@ -17,6 +18,7 @@ from service.results import (
     frame_dict,
     gesture_dict,
     grasp_pair_dict,
+    mesh_dict,
     near_dict,
     pose_dict,
     posture_dict,
@@ -79,3 +81,20 @@ def test_the_frame_json_is_made_of_the_record_shapers():
     json.dumps(d, allow_nan=False)
     none = gesture_dict(None)
     assert none["label"] == "none" and none["posture"] is None and none["reasons"]
+
+
+def test_the_mesh_is_float32_triples_in_base64_and_only_when_asked():
+    rng = np.random.default_rng(7)
+    skin = rng.normal(scale=0.1, size=(11, 3))
+    mesh = mesh_dict(skin)
+    assert mesh["encoding"] == "float32-le-base64" and mesh["vertex_count"] == 11
+    raw = base64.b64decode(mesh["vertices"])
+    assert len(raw) == 11 * 12
+    back = np.frombuffer(raw, dtype="<f4").reshape(11, 3)
+    assert_allclose(back, skin, atol=1e-7, rtol=1e-6)
+    assert mesh_dict(None) is None
+    hand = default_hand("right")
+    result = validate_frame(hand, {"handedness": "right", "angles": {}}, [])
+    assert "mesh" not in frame_dict(result)
+    assert list(frame_dict(result, mesh=True))[-1] == "mesh"
+    assert frame_dict(result, mesh=True)["mesh"]["vertex_count"] == hand.num_vertices
