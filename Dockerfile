@@ -8,7 +8,7 @@
 # scripts/docker-smoke.sh passes a locally bootstrapped Debian base when the registry
 # cannot be reached.
 ARG BASE_IMAGE=python:3.11-slim
-# NODE_IMAGE builds the browser assets (/docs, /redoc) from web/ in a stage of its own:
+# NODE_IMAGE builds the browser assets (/viewer, /docs, /redoc) from web/ in a stage of its own:
 # node and node_modules stay there, only the built files reach the package.
 ARG NODE_IMAGE=node:20-slim
 

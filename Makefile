@@ -23,15 +23,15 @@ $(VENV)/.installed-bench: pyproject.toml | $(BIN)/python
 	$(PIP) install --quiet -e '.[bench]'
 	touch $@ $(VENV)/.installed-test $(VENV)/.installed-run
 
-# The browser assets (cgahand-client.js; /docs, /redoc) from the npm registry into api/static/ (not in
-# git; see api/webassets.py). Without npm the service still runs: /docs says how.
+# The browser assets (cgahand-client.js; /viewer; /docs, /redoc) from the npm registry into
+# api/static/ (not in git; see api/webassets.py). Without npm the service still runs: /docs says how.
 WEB_BUILT := api/static/manifest.json
-$(WEB_BUILT): web/package.json web/package-lock.json web/build.mjs $(wildcard web/src/*.js)
+$(WEB_BUILT): web/package.json web/package-lock.json web/build.mjs $(wildcard web/src/*)
 	@if command -v npm >/dev/null 2>&1; then \
 		cd web && npm ci --ignore-scripts --no-audit --no-fund && npm run build; \
 	else \
-		echo "make: npm not found, so the web assets are not built: /docs and /redoc" \
-			"answer 503 and /static/cgahand-client.js is missing until they are." \
+		echo "make: npm not found, so the web assets are not built: /docs, /redoc and" \
+			"/viewer answer 503 and /static/cgahand-client.js is missing until they are." \
 			"Install node 20+ with npm, then run 'make web'." >&2; \
 	fi
 

@@ -49,7 +49,7 @@ from api.fast_frames import FramePostFastPath
 from api.metrics import Metrics, MetricsMiddleware
 from api.middleware import BodySizeLimitMiddleware, InternalErrorMiddleware
 from api.problems import PROBLEM_MEDIA_TYPE, install_problem_handlers, problem_response
-from api.routers import V1_ROUTERS, docs, health, sessions
+from api.routers import V1_ROUTERS, docs, health, sessions, viewer
 from api.schemas.frames import FrameIn, ValidateRequest
 from api.schemas.objects import ObjectCreate
 from api.schemas.sessions import SessionCreate
@@ -212,6 +212,7 @@ def _metrics(app: FastAPI) -> Metrics:
 def _mount_routers(app: FastAPI) -> None:
     app.include_router(health.router)
     app.include_router(docs.router)  # /docs, /redoc and their assets, served offline
+    app.include_router(viewer.router)  # /viewer, from the same assets
     v1 = APIRouter(prefix=API_PREFIX, dependencies=[Depends(require_api_key)])
     for router in V1_ROUTERS:
         v1.include_router(router)
@@ -255,6 +256,7 @@ def _add_middleware(app: FastAPI, settings: Settings) -> None:
             app.openapi_url,
             docs.DOCS_URL,
             docs.REDOC_URL,
+            viewer.VIEWER_URL,
         ],
     )
 

@@ -23,7 +23,7 @@ from api import webassets
 from api.webassets import STATIC_PREFIX
 from service.errors import NotFound
 
-__all__ = ["DOCS_URL", "OAUTH2_REDIRECT_URL", "REDOC_URL", "router"]
+__all__ = ["DOCS_URL", "OAUTH2_REDIRECT_URL", "REDOC_URL", "missing_page", "router"]
 
 DOCS_URL = "/docs"
 REDOC_URL = "/redoc"
@@ -32,7 +32,8 @@ OAUTH2_REDIRECT_URL = "/docs/oauth2-redirect"
 router = APIRouter(include_in_schema=False)
 
 
-def _missing(page: str) -> HTMLResponse:
+def missing_page(page: str) -> HTMLResponse:
+    """The 503 page served in place of ``page`` while the web assets are not built."""
     hint = html.escape(webassets.BUILD_HINT)
     body = (
         "<!doctype html><html><head><meta charset=utf-8>"
@@ -51,7 +52,7 @@ def _missing(page: str) -> HTMLResponse:
 async def swagger_ui(request: Request) -> HTMLResponse:
     app = request.app
     if not webassets.is_built():
-        return _missing("Swagger UI (/docs)")
+        return missing_page("Swagger UI (/docs)")
     return get_swagger_ui_html(
         openapi_url=app.openapi_url,
         title=f"{app.title} - Swagger UI",
@@ -71,7 +72,7 @@ async def swagger_ui_redirect() -> HTMLResponse:
 async def redoc(request: Request) -> HTMLResponse:
     app = request.app
     if not webassets.is_built():
-        return _missing("ReDoc (/redoc)")
+        return missing_page("ReDoc (/redoc)")
     return get_redoc_html(
         openapi_url=app.openapi_url,
         title=f"{app.title} - ReDoc",
