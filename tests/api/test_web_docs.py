@@ -88,11 +88,12 @@ def test_assets_are_served_and_missing_ones_are_404(server):
 def test_without_the_build_the_docs_say_how(client_factory, tmp_path, monkeypatch):
     monkeypatch.setattr(webassets, "WEB_DIR", tmp_path / "not-built")
     client = client_factory()
-    for url in ("/docs", "/redoc"):
+    for url in ("/docs", "/redoc", "/viewer"):
         reply = client.get(url)
         assert reply.status_code == 503
         assert reply.headers["content-type"].startswith("text/html")
         assert "make web" in reply.text and "npm" in reply.text
     assert_problem(client.get("/static/swagger-ui/swagger-ui-bundle.js"), 404)
+    assert_problem(client.get("/static/viewer.js"), 404)
     assert client.get("/openapi.json").status_code == 200  # the API itself works
     assert client.get("/healthz").status_code == 200

@@ -99,12 +99,24 @@ def test_a_recording_is_drawn_red_where_the_hand_touches(server):
         show(page, hold[0] + 10)
         held = canvas_pixels(page)
         text = panel(page)
+        contacts = page.evaluate("window.cgahandViewer.result.contacts")
+        drawn_at = [page.evaluate("(p) => window.cgahandViewer.project(p)", c["point"])
+                    for c in contacts]  # fmt: skip
     assert seen.external == [] and seen.errors == []
     area = before.shape[0] * before.shape[1]
     assert skin(before).sum() > 0.01 * area, "the hand is not drawn"
     assert red(before).sum() == 0
     assert skin(held).sum() > 0.01 * area
     assert red(held).sum() > 0.0005 * area, "no red where the hand touches the rod"
+    # red around the contacts: most contact points have red within 15 px on screen (a
+    # contact on the far side of the hand can be hidden behind it)
+    ys, xs = np.nonzero(red(held))
+    near = [np.hypot(xs - x, ys - y).min() <= 15 for x, y in drawn_at]
+    assert len(contacts) >= 3 and sum(near) >= (len(near) + 1) // 2, (drawn_at, near)
+    # and red nowhere else: every red pixel on a touching segment, within a phalanx's
+    # length on screen (about 100 px here) of its contact
+    far = np.min([np.hypot(xs - x, ys - y) for x, y in drawn_at], axis=0)
+    assert far.max() <= 120, far.max()
     assert text["state"] == "manipulating"
     assert text["gesture"] in ("grasp", "hold")
     assert "✓ gesture recognized" in text["rules"] and "✗" not in text["rules"]

@@ -160,6 +160,13 @@ export class HandView {
     this.framed = true;
   }
 
+  /** Where a world point `[x, y, z]` is drawn: CSS pixels from the canvas's top left. */
+  project(point) {
+    const p = new THREE.Vector3(...point).project(this.camera);
+    const { clientWidth: w, clientHeight: h } = this.renderer.domElement;
+    return [((p.x + 1) / 2) * w, ((1 - p.y) / 2) * h];
+  }
+
   render() {
     this.renderer.render(this.scene, this.camera);
   }

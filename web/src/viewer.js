@@ -23,6 +23,8 @@ window.cgahandViewer = {
   get frames() { return page.results.length; },
   get shown() { return page.shown; },
   show: (i) => show(i),
+  project: (point) => view.project(point),
+  get result() { return page.results[page.shown] || null; },
 };
 
 function fail(error) {
