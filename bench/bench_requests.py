@@ -1,6 +1,7 @@
 """Round trip of the requests that are not a session's frames, against real uvicorn
 processes: ``POST /v1/validate`` (one frame, stateless) and session creation
-(``POST /v1/sessions``, then its ``DELETE``, timed apart).
+(``POST /v1/sessions``, then its ``DELETE``, timed apart), and the validation with the
+skinned hand in the reply (``?include=mesh``, where the tree has it).
 
 Each server (``cgahand serve`` of this tree and of every ``--root``, started side by
 side on free loopback ports, temporary data directories) gets the same 4 cm box in
@@ -31,7 +32,7 @@ from pathlib import Path
 from bench_http import GRASP, IN_GRASP, ROOT, Server
 from procstats import load_average
 
-KINDS = ("healthz", "validate", "create", "delete")
+KINDS = ("healthz", "validate", "validate+mesh", "create", "delete")
 
 
 def _body(objects: list[dict]) -> bytes:
@@ -50,6 +51,12 @@ class Client:
         self.objects = [{"object_id": created["id"], "pose": IN_GRASP}]
         self.validate = _body(self.objects)
         self.session = json.dumps({"objects": self.objects}).encode()
+        # a tree older than include=mesh answers it with a 422: that kind is left out
+        self.conn.request("POST", "/v1/validate?include=mesh", body=self.validate,
+                          headers={"Content-Type": "application/json"})  # fmt: skip
+        reply = self.conn.getresponse()
+        reply.read()
+        self.mesh = reply.status == 200
 
     def call(self, method: str, path: str, body: bytes | None = None, status: int = 200):
         headers = {"Content-Type": "application/json"} if body is not None else {}
@@ -71,11 +78,14 @@ class Client:
         for _ in range(n):
             times["healthz"].append(self.timed("GET", "/healthz")[0])
             times["validate"].append(self.timed("POST", "/v1/validate", self.validate)[0])
+            if self.mesh:
+                path = "/v1/validate?include=mesh"
+                times["validate+mesh"].append(self.timed("POST", path, self.validate)[0])
             ms, made = self.timed("POST", "/v1/sessions", self.session, 201)
             times["create"].append(ms)
             path = f"/v1/sessions/{made['session_id']}"
             times["delete"].append(self.timed("DELETE", path, None, 204)[0])
-        return {kind: statistics.median(values) for kind, values in times.items()}
+        return {kind: statistics.median(values) for kind, values in times.items() if values}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,12 +124,14 @@ def main(argv: list[str] | None = None) -> int:
     for root, per_round in zip(roots, rounds, strict=True):
         print(f"{root}:")
         for kind in KINDS:
-            values = [m[kind] for m in per_round]
-            anchor = [m[kind] / m["healthz"] for m in per_round]
+            values = [m[kind] for m in per_round if kind in m]
+            if not values:
+                continue
+            anchor = [m[kind] / m["healthz"] for m in per_round if kind in m]
             median = statistics.median(values)
             first.setdefault(kind, median)
             line = (
-                f"  {kind:<9}{median:8.3f}  [{min(values):.3f} – {max(values):.3f}]"
+                f"  {kind:<14}{median:8.3f}  [{min(values):.3f} – {max(values):.3f}]"
                 f"  ×{statistics.median(anchor):5.2f} healthz"
             )
             if root != roots[0]:
