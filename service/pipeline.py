@@ -359,17 +359,20 @@ class Session:
             "fit": 1e3 * (time.perf_counter() - t_fit),
         }
         fitted = self._prepared_for(hp.model)
-        object_poses = {**self.state.object_poses, **moves}
+        tracker = self.tracker
+        hand_frame = palm_pose(poses, self.model.handedness)
+        # held objects are where this frame's hand carries them, for the contacts too
+        carried = tracker.carried(ts, hand_frame)
+        object_poses = {**self.state.object_poses, **moves, **carried}
         ordered = [PlacedObject(m, object_poses[oid]) for oid, m in self.object_models.items()]
         ev = evaluate(fitted, hp, self.collider, ordered, self.method, self.thresholds, timing)
         t_state = time.perf_counter()
-        tracker = self.tracker
         update = tracker.update(
             ts,
             poses,
             {oid: r.valid for oid, r in ev.per_object.items()},
             object_poses,
-            palm_pose(poses, self.model.handedness),
+            hand_frame,
             holding_on(ev.contacts, self.object_models),
         )
         # accepted: from here on the session changes

@@ -15,6 +15,10 @@ poses and the hand frame held objects follow, and decides:
   (0–110°, Hume et al. 1990). At that frame the object's pose relative to the hand
   frame is stored as a motor ``D = M_hand⁻¹ M_object``.
 * **hold**: every later frame the object's pose is ``M_hand D``: it follows the hand.
+  The frame's contacts are found with the object there too
+  (:meth:`StateTracker.carried`), not where the last frame left it, which a moving
+  hand has left behind by its motion of one frame (3 mm at 0.3 m/s and 90 Hz: more
+  than a pinch presses into what it holds).
   The hand frame is the session's palm frame (:func:`service.filtering.palm_pose` of
   the filtered joints: the wrist, the metacarpals and the MCP joints, which move
   together), not the raw wrist joint, whose orientation alone jitters by the degree
@@ -283,6 +287,14 @@ class StateTracker:
         state = HandState.RELEASED if released else HandState.FREE
         m = replace(m, state=state, history=(), held={}, released_poses=dropped)
         return replace(m, loss_reported=True), events
+
+    def carried(self, timestamp_ms: float, hand_frame: np.ndarray) -> dict[str, np.ndarray]:
+        """Where the hand frame ``hand_frame`` (4, 4) of a frame at ``timestamp_ms``
+        carries each object it holds, ``M_hand D`` (object id to (4, 4) float64): the
+        poses :meth:`update` returns for them, known before the frame's contacts. Empty
+        once the hand has been lost (its objects stay where they were)."""
+        m, _ = self._begin(timestamp_ms)
+        return {oid: hand_frame @ h.relative_matrix for oid, h in m.held.items()}
 
     def untracked(self, timestamp_ms: float) -> StateUpdate:
         """Advance the clock by a frame without a hand (see the module notes)."""

@@ -236,12 +236,15 @@ def test_a_session_with_the_filter_off_evaluates_the_tracked_poses_as_they_are()
     validation of the same frame, given the same skeleton fit."""
     s, frames = _grasp(16, filter_enabled=False)
     fit = SkeletonFit(HAND)  # fed the same frames as the session's own fit
-    for frame in frames:  # the objects where the session has them before the frame
-        objects = [PlacedObject(o.model, o.pose.copy()) for o in s.objects.values()]
+    for frame in frames:
         r = s.process(frame).as_dict()
+        # the objects where the frame has them: a held one where this frame's hand
+        # carries it, the pose the result returns (no release here to leave one behind)
+        assert not any(e["event"] == "release" for e in r["events"])
+        objects = [PlacedObject(o.model, o.pose.copy()) for o in s.objects.values()]
         alone = validate_frame(HAND, frame["hand"], objects, fit=fit).as_dict()
         for key in ("gesture", "contacts", "near", "grasp_pairs", "rules", "reasons", "fit"):
-            assert r[key] == alone[key]
+            _assert_close(r[key], alone[key], atol=1e-12)  # a grasp's D: round-off
         assert r["tracking"] == {
             **alone["tracking"],
             "tracked": True,
@@ -359,3 +362,33 @@ def test_frames_without_a_hand_advance_the_clock_and_move_free_objects():
         "since_tracked_ms": None,
         "filtered": False,
     }
+
+
+def test_a_held_object_is_touched_where_the_moving_hand_carries_it():
+    """While the hand carries what it holds, each frame's contacts are found with the
+    object where this frame's hand puts it (the pose the result returns), not where the
+    previous frame left it: every contact point lies on the cuboid at its returned pose,
+    though the object moves by up to 5 mm a frame."""
+    from service.simulation import Carry, hold_sequence, joints_frame, scenario_session
+
+    s, hand = scenario_session("8b")
+    carry = Carry(start_s=0.25, back_s=10.0, duration_s=0.5)
+    frames = hold_sequence(hand, 0.8, carry=carry)
+    (box,) = s.objects.values()
+    half = (box.model.bounds[1] - box.model.bounds[0]) / 2
+    centre = (box.model.bounds[1] + box.model.bounds[0]) / 2
+    checked, travelled = 0, []
+    for f in frames:
+        r = s.process(joints_frame(f))
+        (placed,) = r.objects
+        pose = s.objects[placed["object_id"]].pose  # the pose the result returns
+        travelled.append(pose[:3, 3])
+        if not (f.moving and placed["held"]):
+            continue
+        assert len(r.contacts) >= 3
+        for c in r.contacts:
+            local = np.linalg.solve(pose, [*c.point, 1.0])[:3] - centre
+            assert_allclose(np.max(np.abs(local) - half), 0.0, atol=1e-9)
+        checked += 1
+    steps = np.linalg.norm(np.diff(travelled, axis=0), axis=1)
+    assert checked >= 40 and steps.max() > 0.004

@@ -181,6 +181,26 @@ def test_a_marginal_grip_survives_the_grip_hysteresis():
     assert k == 3 and u.events[0]["reason"] == "let go"  # 3 frames > 2, 30 ms
 
 
+def test_carried_is_where_the_next_update_puts_what_the_hand_holds():
+    """Before a frame's contacts: ``carried`` gives the held objects' poses that the
+    frame's update returns (the hand frame times the grasp's relative pose), changes
+    nothing, and gives nothing once the hand is lost or for a free hand."""
+    th = Thresholds(stability_frames=1, tracking_loss_ms=300.0)
+    tracker = StateTracker(th)
+    assert tracker.carried(0.0, np.eye(4)) == {}
+    t = _held(tracker, th=th)
+    memory = tracker.memory
+    poses = _poses(60.0, _wrist(20.0, [0.05, -0.02, 0.1]))
+    hand_frame = palm_pose(poses, "right")
+    carried = tracker.carried(t, hand_frame)
+    assert tracker.memory is memory and set(carried) == {"o"}
+    assert np.max(np.abs(carried["o"][:3, 3] - OBJECT[:3, 3])) > 0.04  # it moved
+    u = _update(tracker, t, poses, True)
+    assert u.state == HandState.MANIPULATING
+    assert_allclose(carried["o"], u.held["o"], atol=1e-12)
+    assert tracker.carried(t + 10.0 + th.tracking_loss_ms, hand_frame) == {}
+
+
 def test_frames_without_a_hand_keep_the_held_object_until_the_tracking_loss():
     th = Thresholds(stability_frames=1, tracking_loss_ms=300.0)
     tracker = StateTracker(th)
