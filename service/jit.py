@@ -26,8 +26,13 @@ from __future__ import annotations
 
 import numba
 
-__all__ = ["kernel"]
+__all__ = ["inline_kernel", "kernel"]
 
 kernel = numba.njit(cache=True, nogil=True, error_model="numpy")
 """Decorator: compile a function of scalars and arrays (see the module notes)."""
 
+
+inline_kernel = numba.njit(inline="always", cache=True, nogil=True, error_model="numpy")
+"""Decorator: a small compiled helper that numba inlines into the kernels calling it
+(a call to a function of many array arguments costs more than a few lines of
+arithmetic in a per-vertex loop); called from Python, it runs as a :data:`kernel`."""

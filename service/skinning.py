@@ -20,13 +20,14 @@ moves each vertex by a blend of the motions of its (up to four) joints:
     breaks when a rotation passes 180° (the log's branch jumps). It is kept as
     ``cga-world`` so that the tests can show it failing; do not use it.
 ``cor``
-    the joints' rotations blended as rotors about each vertex's optimised centre of
-    rotation (Le & Hodgins 2016, :mod:`service.centres`), precomputed once per model.
-    It keeps ``cga``'s roundness under twist and invariance, the volume to 1.1 %, and
-    cuts the outward bulge of a bent joint (on the two-bone tube at 90°, 8.5 % of the
-    radius against ``cga``'s 13.9 %), but not below 3 %: the centre's translation is the
-    linear blend of its joints' motions, which pushes it outward by about
-    ``min(t, 1 − t) |p* − joint| sin θ`` — not the default.
+    the joints' rotations blended as rotors about centres of rotation
+    (:mod:`service.centres`): a knuckle's vertex (two joints, parent and child) turns
+    about its foot on the bone's axis, a centre that a rule of the weights pulls
+    toward the joint as the bone bends; every other vertex that blends about its
+    optimised centre (Le & Hodgins 2016), precomputed once per model. It keeps
+    ``cga``'s roundness under twist and invariance, the volume to 0.7 %, the outer
+    side to 0.99 of the radius, and cuts the outward bulge of a bent joint to 1.7 %
+    of the radius at 90° and 120° (``cga`` 13.9 % and 16.7 %), on the two-bone tube.
 
 Eqs. 32–33 of the paper print a *sum of exponentials*; that is not eq. 31 (and not a
 motor). This module follows eq. 31. Relative rotations of more than 180° between the
@@ -44,7 +45,7 @@ from typing import Final
 import numpy as np
 
 import cga
-from service.centres import carry_centres, centre_blend_kernel, rotation_centres
+from service.centres import carry_centres, centre_blend_kernel, joint_pivots, rotation_centres
 from service.errors import InvalidInput
 from service.hand.joints import NUM_JOINTS
 from service.hand.model import HandModel
@@ -116,7 +117,9 @@ class Skinner:
     closed forms of :func:`cga.rigid_log_coordinates` and
     :func:`cga.apply_exp_coordinates_soa`. ``cor`` uses each vertex's centre of rotation
     (``centres``, ``(V, 3)``, NaN for a vertex with one joint), computed here once, and
-    its influences, in one compiled loop (:func:`service.centres.centre_blend_kernel`).
+    its influences, and the pivot and bone axis of each knuckle's vertex
+    (``pivot_child``, ``pivots``, ``pivot_axes``: :func:`service.centres.joint_pivots`),
+    in one compiled loop (:func:`service.centres.centre_blend_kernel`).
     """
 
     def __init__(self, model: HandModel) -> None:
@@ -161,6 +164,9 @@ class Skinner:
         self.weights = np.ascontiguousarray(w, dtype=np.float64)
         self.weight_joints = np.ascontiguousarray(j, dtype=np.int64)
         self.centres = rotation_centres(v, model.faces, self.weights, self.weight_joints)
+        self.pivot_child, self.pivots, self.pivot_axes = joint_pivots(
+            model.bind, self.weights, self.weight_joints
+        )
 
     def for_rest(self, model: HandModel) -> Skinner:
         """The Skinner of ``model``, a model with this one's faces, weights and joints and
@@ -190,6 +196,9 @@ class Skinner:
         out.centres = carry_centres(
             self.centres, self.rest, out.rest, self.dominant, mine.bind, model.bind
         )
+        out.pivot_child, out.pivots, out.pivot_axes = joint_pivots(
+            model.bind, self.weights, self.weight_joints
+        )
         return out
 
     def skin(self, motions: np.ndarray, method: str = DEFAULT_METHOD) -> np.ndarray:
@@ -197,8 +206,9 @@ class Skinner:
         if method == "cor":
             mats = np.ascontiguousarray(_as_matrices(motions), dtype=np.float64)
             return centre_blend_kernel(
-                mats, self.rest, self.centres, self.dominant, self.weights, self.weight_joints
-            )
+                mats, self.rest, self.centres, self.dominant, self.weights, self.weight_joints,
+                self.pivot_child, self.pivots, self.pivot_axes,
+            )  # fmt: skip
         if method == "lbs":
             out = self._lbs(_as_matrices(motions))
         elif method == "cga":
