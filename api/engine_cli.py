@@ -93,6 +93,6 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     exp = sub.add_parser("export", help="a skinned built-in hand as PLY/GLB/OBJ/STL")
     exp.add_argument("--pose", default="grasp", help="a preset of examples/poses")
     exp.add_argument("--hand", choices=["left", "right"], default="right")
-    exp.add_argument("--skinning", choices=["cga", "cor", "dqs", "lbs", "rigid"], default="cga")
+    exp.add_argument("--skinning", choices=["cor", "cga", "dqs", "lbs", "rigid"], default="cor")
     exp.add_argument("--out", required=True, help="file; the suffix picks the format")
     exp.set_defaults(func=_export)

@@ -387,7 +387,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--server", help="base URL of a running service, e.g. http://127.0.0.1:8000")
     p.add_argument("--api-key", help="API key for --server (default $CGAHAND_API_KEY)")
     p.add_argument("--model", help="hand model id (default: the header's, else built-in)")
-    p.add_argument("--skinning", choices=["cga", "cor", "dqs", "lbs", "rigid"])
+    p.add_argument(
+        "--skinning",
+        choices=["cor", "cga", "dqs", "lbs", "rigid"],
+        help="default: the header's, else cor",
+    )
     p.add_argument(
         "--object",
         action="append",

@@ -46,7 +46,7 @@ class ReplayForm(StrictModel):
 
     model: ItemName | None = Field(None, examples=["builtin-right"])
     handedness: str | None = Field(None, max_length=16, examples=["right"])
-    skinning: str | None = Field(None, max_length=16, examples=["cga"])
+    skinning: str | None = Field(None, max_length=16, examples=["cor"])
     thresholds: str | None = Field(
         None, max_length=10_000, examples=['{"min_contacts": 2}'], description="a JSON object"
     )

@@ -37,6 +37,7 @@ from service.hand.reader import HandInput, fitted_hand, hand_poses, read_hand
 from service.prepared import PreparedHand, prepare_hand
 from service.results import NO_HAND_REASON, FrameResult, pose_dict
 from service.rules import RulesResult
+from service.skinning import DEFAULT_METHOD
 from service.stages import PlacedObject, check_method, evaluate, parse_object_pose
 from service.state import HandState, StateTracker, StateUpdate, TrackerMemory, holding_on
 from service.thresholds import Thresholds
@@ -59,7 +60,7 @@ def validate_frame(
     model: HandModel | PreparedHand,
     hand: Mapping,
     objects: Sequence[PlacedObject],
-    method: str = "cga",
+    method: str = DEFAULT_METHOD,
     thresholds: Thresholds | None = None,
     timestamp_ms: float | None = None,
     frame: int = 0,
@@ -77,7 +78,7 @@ def validate_frame(
     hand : mapping
         The frame's ``hand`` (see :func:`service.hand.reader.read_hand`).
     objects : sequence of PlacedObject
-    method : {"cga", "cor", "dqs", "lbs", "rigid"}
+    method : {"cor", "cga", "dqs", "lbs", "rigid"}
     thresholds : Thresholds, optional
     fit : SkeletonFit, optional
         A fit of the model to reuse over calls with one tracked hand (it holds one
@@ -208,7 +209,7 @@ class Session:
         self,
         model: HandModel | PreparedHand,
         objects: Iterable[PlacedObject],
-        method: str = "cga",
+        method: str = DEFAULT_METHOD,
         thresholds: Thresholds | None = None,
         frame_interval_ms: float = 1000.0 / 90.0,
     ) -> None:
@@ -465,7 +466,7 @@ def replay(
     model: HandModel | PreparedHand,
     objects: Iterable[PlacedObject],
     frames: Iterable[Mapping],
-    method: str = "cga",
+    method: str = DEFAULT_METHOD,
     thresholds: Thresholds | None = None,
     progress=None,
 ) -> tuple[list[FrameResult], dict]:

@@ -7,7 +7,7 @@ Each scenario is a JSON file in ``examples/scenarios/``::
      "hand": {"handedness": "right", "angles": {...}, "wrist": {"position", "orientation"}},
      "objects": [{"object_id": "cuboid", "name": "cuboid", "friction": 0.5,
                   "primitive": {...} | "mesh": {...}, "pose": {"position", "orientation"}}],
-     "thresholds": {...}, "skinning": "cga"}
+     "thresholds": {...}, "skinning": "cor"}
 
 ``run_scenario`` evaluates one through the stateless pipeline; ``demo_rows`` gives the
 table ``cgahand demo`` prints. The placements were made by
@@ -26,6 +26,7 @@ from service.hand.builtin import default_hand
 from service.objects import from_mesh, from_primitive
 from service.pipeline import PlacedObject, parse_object_pose, validate_frame
 from service.results import FrameResult
+from service.skinning import DEFAULT_METHOD
 from service.thresholds import Thresholds
 
 __all__ = [
@@ -89,7 +90,7 @@ def load_scenario(scenario_id: str) -> Scenario:
         hand=data["hand"],
         objects=[place_object(o) for o in data["objects"]],
         thresholds=Thresholds.from_mapping(data.get("thresholds")),
-        skinning=data.get("skinning", "cga"),
+        skinning=data.get("skinning", DEFAULT_METHOD),
     )
 
 

@@ -13,14 +13,14 @@ moves each vertex by a blend of the motions of its (up to four) joints:
     dual quaternion blending (Kavan et al. 2008) with per-vertex hemisphere alignment
     to the dominant joint.
 ``cga``
-    the default, the paper's motor blending, eq. 31, in the relative form
+    the paper's motor blending, eq. 31, in the relative form
     ``M_v = M_r · exp(Σ wᵢ log(M_r⁻¹ Mᵢ))`` (``r`` the vertex's dominant joint). The
     literal world-space form of eq. 31, ``exp(Σ wᵢ log Mᵢ)``, is not invariant to a
     global motion of the hand: it drifts by millimetres once the hand is rotated and
     breaks when a rotation passes 180° (the log's branch jumps). It is kept as
     ``cga-world`` so that the tests can show it failing; do not use it.
 ``cor``
-    the joints' rotations blended as rotors about centres of rotation
+    the default: the joints' rotations blended as rotors about centres of rotation
     (:mod:`service.centres`): a knuckle's vertex (two joints, parent and child) turns
     about its foot on the bone's axis, a centre that a rule of the weights pulls
     toward the joint as the bone bends; every other vertex that blends about its
@@ -54,9 +54,9 @@ from service.jit import kernel
 
 __all__ = ["DEFAULT_METHOD", "METHODS", "Skinner", "inverse_binds", "joint_motions", "skin"]
 
-METHODS: Final = ("cga", "cor", "dqs", "lbs", "rigid", "cga-world")
+METHODS: Final = ("cor", "cga", "dqs", "lbs", "rigid", "cga-world")
 #: The method of a frame that names none.
-DEFAULT_METHOD: Final = "cga"
+DEFAULT_METHOD: Final = "cor"
 
 
 def joint_motions(

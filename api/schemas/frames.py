@@ -30,6 +30,7 @@ from api.schemas.common import Matrix4, Quaternion, StrictModel, Vec3
 from service.errors import InvalidInput
 from service.hand.kinematics import DEMO_GRASP
 from service.hand.layouts import JOINT_LAYOUTS, LAYOUT_NAMES, webxr_joints
+from service.skinning import DEFAULT_METHOD
 
 __all__ = [
     "EXAMPLE_FRAME",
@@ -60,13 +61,13 @@ __all__ = [
 
 #: Most objects one session or frame may carry.
 MAX_FRAME_OBJECTS = 64
-SKINNING_METHODS = ("cga", "cor", "dqs", "lbs", "rigid")
+SKINNING_METHODS = ("cor", "cga", "dqs", "lbs", "rigid")
 
 Skinning = Annotated[
-    Literal["cga", "cor", "dqs", "lbs", "rigid"],
+    Literal["cor", "cga", "dqs", "lbs", "rigid"],
     Field(
-        description="skinning method: `cga` (the paper's motor blending, default), `cor` "
-        "(rotations blended about optimised centres of rotation: less bulge), `dqs` "
+        description="skinning method: `cor` (default: rotations blended about centres of "
+        "rotation, no bulge at bent joints), `cga` (the paper's motor blending), `dqs` "
         "(dual quaternions), `lbs` (linear blend), `rigid` (each vertex follows one joint)"
     ),
 ]
@@ -432,7 +433,7 @@ class ValidateRequest(FrameIn):
     model: ItemId | None = Field(
         None, description="hand model id (GET /v1/hands); default the built-in of `handedness`"
     )
-    skinning: Skinning = "cga"
+    skinning: Skinning = DEFAULT_METHOD
     thresholds: ThresholdsIn | None = None
 
 

@@ -19,6 +19,7 @@ from api.schemas.frames import (
     Skinning,
     ThresholdsIn,
 )
+from service.skinning import DEFAULT_METHOD
 
 __all__ = [
     "MAX_REPLAY_FRAMES_SCHEMA",
@@ -49,7 +50,7 @@ class SessionSettings(StrictModel):
     handedness: Literal["left", "right"] | None = Field(
         None, description="picks the built-in hand when `model` is not given (default right)"
     )
-    skinning: Skinning = "cga"
+    skinning: Skinning = DEFAULT_METHOD
     thresholds: ThresholdsIn | None = None
     objects: list[ObjectPlacement] = Field(default_factory=list, max_length=MAX_FRAME_OBJECTS)
 
@@ -60,7 +61,7 @@ class SessionCreate(SessionSettings):
     model_config = ConfigDict(
         json_schema_extra={
             "examples": [
-                {"model": "builtin-right", "skinning": "cga", "objects": EXAMPLE_OBJECTS},
+                {"model": "builtin-right", "skinning": "cor", "objects": EXAMPLE_OBJECTS},
                 {
                     "handedness": "left",
                     "skinning": "dqs",

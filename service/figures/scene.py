@@ -11,7 +11,7 @@ from service.hand.model import HandModel
 from service.hand.reader import hand_poses
 from service.pipeline import PlacedObject
 from service.results import FrameResult
-from service.skinning import joint_motions, skin
+from service.skinning import DEFAULT_METHOD, joint_motions, skin
 
 __all__ = ["render_scene"]
 
@@ -25,7 +25,7 @@ def render_scene(
     hand: dict,
     objects: list[PlacedObject],
     result: FrameResult,
-    method: str = "cga",
+    method: str = DEFAULT_METHOD,
     title: str = "",
     views: tuple[tuple[float, float], ...] = ((15.0, -70.0), (60.0, 20.0)),
 ) -> Path:

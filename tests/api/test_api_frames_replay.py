@@ -34,7 +34,7 @@ def test_json_body_matches_a_session(client, frames):
     r = client.post("/v1/replay", json={**HEADER, "frames": frames})
     assert r.status_code == 200, r.text
     body = r.json()
-    assert body["model"] == "builtin-right" and body["skinning"] == "cga"
+    assert body["model"] == "builtin-right" and body["skinning"] == "cor"
     assert len(body["frames"]) == len(frames)
     check_summary(body, len(frames))
     sid = client.post("/v1/sessions", json=HEADER).json()["session_id"]

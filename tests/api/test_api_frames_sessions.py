@@ -30,7 +30,7 @@ def test_create_answers_201_with_the_session(client):
     body = r.json()
     assert r.headers["location"] == f"/v1/sessions/{body['session_id']}"
     assert body["model"] == "builtin-right" and body["handedness"] == "right"
-    assert body["skinning"] == "cga"
+    assert body["skinning"] == "cor"
     assert body["thresholds"]["min_contacts"] == 2 and body["thresholds"]["mismatch_limit"] == 18
     assert body["objects"][0]["object_id"] == "demo-sphere"
     assert body["objects"][0]["pose"]["position"] == pytest.approx([-0.04, -0.08, -0.08])

@@ -73,7 +73,7 @@ def test_unknown_model_and_object_are_404_naming_the_id(client):
     assert_problem(r, 404, contains="'no-such-object'")
 
 
-@pytest.mark.parametrize("method", ["cga", "dqs", "lbs", "rigid"])
+@pytest.mark.parametrize("method", ["cor", "cga", "dqs", "lbs", "rigid"])
 def test_every_skinning_method(client, method):
     r = client.post("/v1/validate", json=grasp(skinning=method))
     assert r.status_code == 200, r.text

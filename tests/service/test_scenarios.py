@@ -8,6 +8,7 @@ from service.errors import NotFound
 from service.figures.scene import render_scene
 from service.hand.builtin import default_hand
 from service.scenarios import demo_rows, failing_rules, list_scenarios, load_scenario, run_scenario
+from service.skinning import DEFAULT_METHOD
 
 EXPECTED = {
     "8a": (False, "grasp"),
@@ -39,15 +40,17 @@ def test_scenario_verdict(sid):
 
 
 @pytest.mark.parametrize("sid", sorted(EXPECTED))
-def test_scenario_verdict_with_skinning_about_centres_of_rotation(sid):
-    """``cor`` moves the skin at the knuckles by tenths of a millimetre: the same six
-    verdicts, failing rules and touching segments as the default."""
+def test_the_default_skinning_and_the_papers_motor_blending_agree(sid):
+    """The default ``cor`` moves the skin at bent knuckles by up to millimetres from the
+    paper's motor blending (``cga``): the same six verdicts, failing rules and touching
+    segments with either (10(a) hangs on 0.7° of the friction cone)."""
     s = load_scenario(sid)
-    r, default = run_scenario(dataclasses.replace(s, skinning="cor")), run_scenario(s)
-    assert (r.valid, r.gesture.label) == EXPECTED[sid]
-    assert failing_rules(r) == s.expected["failing"]
+    assert s.skinning == DEFAULT_METHOD == "cor"
+    r, paper = run_scenario(s), run_scenario(dataclasses.replace(s, skinning="cga"))
+    assert (paper.valid, paper.gesture.label) == EXPECTED[sid]
+    assert failing_rules(paper) == s.expected["failing"]
     assert {(c.finger, c.segment) for c in r.contacts} == {
-        (c.finger, c.segment) for c in default.contacts
+        (c.finger, c.segment) for c in paper.contacts
     }
 
 
