@@ -38,7 +38,7 @@ def validate(
     """Decide whether the hand grasps, pinches or holds any of ``objects``.
 
     ``model`` defaults to the built-in hand of ``hand.handedness``; ``skinning`` to
-    ``cga``; ``thresholds`` are any subset (e.g. ``{"min_contacts": 2}``). Without
+    ``cor``; ``thresholds`` are any subset (e.g. ``{"min_contacts": 2}``). Without
     history, ``hand_state`` is ``manipulating`` when the frame is valid, else ``free``.
     Unknown hand or object ids are a 404 naming the id. ``include=mesh`` adds the
     skinned hand (``mesh``).

@@ -15,6 +15,7 @@ from numpy.testing import assert_allclose
 from service.hand.builtin import default_hand
 from service.hand.joints import SEGMENT_LABELS
 from service.pipeline import validate_frame
+from service.skinning import DEFAULT_METHOD
 
 
 def vertices_of(mesh: dict) -> np.ndarray:
@@ -25,7 +26,7 @@ def vertices_of(mesh: dict) -> np.ndarray:
     return data.reshape(-1, 3).astype(np.float64)
 
 
-def engine_skin(frame: dict, method: str = "cga") -> np.ndarray:
+def engine_skin(frame: dict, method: str = DEFAULT_METHOD) -> np.ndarray:
     """The engine's skinned vertices of a stateless frame (objects do not move skin)."""
     return validate_frame(default_hand("right"), frame["hand"], [], method).skin
 
@@ -50,7 +51,7 @@ def test_the_mesh_follows_the_skinning_method(client):
     r = client.post("/v1/validate?include=mesh", json={**frame, "skinning": "lbs"})
     lbs = vertices_of(r.json()["mesh"])
     assert_allclose(lbs, engine_skin(frame, "lbs"), atol=1e-7)
-    assert np.abs(lbs - engine_skin(frame, "cga")).max() > 1e-4
+    assert np.abs(lbs - engine_skin(frame)).max() > 1e-4
 
 
 def test_unknown_include_values_are_422(client):
