@@ -51,12 +51,9 @@ class Client:
         self.objects = [{"object_id": created["id"], "pose": IN_GRASP}]
         self.validate = _body(self.objects)
         self.session = json.dumps({"objects": self.objects}).encode()
-        # a tree older than include=mesh answers it with a 422: that kind is left out
-        self.conn.request("POST", "/v1/validate?include=mesh", body=self.validate,
-                          headers={"Content-Type": "application/json"})  # fmt: skip
-        reply = self.conn.getresponse()
-        reply.read()
-        self.mesh = reply.status == 200
+        # a tree older than include=mesh ignores the parameter: that kind is left out
+        reply = self.call("POST", "/v1/validate?include=mesh", self.validate)
+        self.mesh = "mesh" in reply
 
     def call(self, method: str, path: str, body: bytes | None = None, status: int = 200):
         headers = {"Content-Type": "application/json"} if body is not None else {}
