@@ -13,6 +13,7 @@ there (and, the request being refused, renders as it would without internet).
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -20,8 +21,11 @@ from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
+from api_support import free_port, serve, stop, wait_ready
 
-__all__ = ["CHROMIUM", "Offline", "offline_page"]
+from api import webassets
+
+__all__ = ["CHROMIUM", "Offline", "offline_page", "web_server"]
 
 CHROMIUM = Path(os.environ.get("CGAHAND_CHROMIUM", "/usr/bin/chromium"))
 _LOCAL = {"127.0.0.1", "localhost"}
@@ -76,3 +80,26 @@ def offline_page(width: int = 1280, height: int = 900) -> Iterator[tuple[object,
             yield page, seen
         finally:
             browser.close()
+
+
+@contextmanager
+def web_server(data_dir: Path, api_key: str, *assets: str, extra: Path | None = None
+               ) -> Iterator[str]:  # fmt: skip
+    """A real ``cgahand serve`` (its store in ``data_dir``, ``CGAHAND_API_KEY``
+    ``api_key``) serving the built web assets; its base URL. Skips when npm is missing
+    (nothing could have built them), fails when they, one of ``assets`` (paths under
+    ``/static``) or the file ``extra`` a test needs besides are missing."""
+    built = webassets.is_built() and all(webassets.asset(a) for a in assets)
+    if not (built and (extra is None or extra.is_file())):
+        if shutil.which("npm") is None:
+            pytest.skip("npm is not installed, so web/ is not built (make web)")
+        pytest.fail(f"web/ is not built (or lacks {[*assets, *([extra] if extra else [])]}): "
+                    "run `make web`")  # fmt: skip
+    port = free_port()
+    base = f"http://127.0.0.1:{port}"
+    proc = serve(data_dir, port, CGAHAND_API_KEY=api_key)
+    try:
+        wait_ready(proc, base)
+        yield base
+    finally:
+        stop(proc)

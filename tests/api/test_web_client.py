@@ -6,17 +6,13 @@ over the session WebSocket; the test reads what the page's callbacks received.""
 from __future__ import annotations
 
 import json
-import shutil
-from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
-from api_support import ROOT, free_port, serve, stop, wait_ready
-from browser_support import offline_page
+from api_support import ROOT
+from browser_support import offline_page, web_server
 from websockets.sync.client import connect
-
-from api import webassets
 
 pytestmark = pytest.mark.slow
 
@@ -103,18 +99,8 @@ def _recording() -> tuple[list[dict], list[dict]]:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    if not (webassets.is_built() and webassets.asset("cgahand-client.js")):
-        if shutil.which("npm") is None:
-            pytest.skip("npm is not installed, so the web assets are not built (make web)")
-        pytest.fail("the web assets are not built: run `make web`")
-    port = free_port()
-    base = f"http://127.0.0.1:{port}"
-    proc = serve(Path(tmp_path_factory.mktemp("client")), port, CGAHAND_API_KEY="k-client")
-    try:
-        wait_ready(proc, base)
+    with web_server(tmp_path_factory.mktemp("client"), "k-client", "cgahand-client.js") as base:
         yield base
-    finally:
-        stop(proc)
 
 
 def _scene(server: str, objects: list[dict]) -> list[dict]:

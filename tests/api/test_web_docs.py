@@ -4,36 +4,23 @@ nothing but the server; and what the service says when the assets are not built.
 
 from __future__ import annotations
 
-import shutil
-
 import httpx
 import pytest
-from api_support import assert_problem, free_port, serve, stop, wait_ready
-from browser_support import offline_page
+from api_support import assert_problem
+from browser_support import offline_page, web_server
 
 from api import webassets
 
 pytestmark = pytest.mark.slow
 
 _REDOC_LOGO = "https://cdn.redoc.ly/redoc/logo-mini.svg"
-_NOT_BUILT = "web assets are not built: run `make web` (npm ci in web/, then npm run build)"
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
     """A real ``cgahand serve`` with an API key (the docs stay public)."""
-    if not webassets.is_built():
-        if shutil.which("npm") is None:
-            pytest.skip(f"npm is not installed, so the {_NOT_BUILT}")
-        pytest.fail(_NOT_BUILT)
-    port = free_port()
-    base = f"http://127.0.0.1:{port}"
-    proc = serve(tmp_path_factory.mktemp("docs"), port, CGAHAND_API_KEY="k-docs")
-    try:
-        wait_ready(proc, base)
+    with web_server(tmp_path_factory.mktemp("docs"), "k-docs") as base:
         yield base
-    finally:
-        stop(proc)
 
 
 def _operations(base: str) -> list[tuple[str, str]]:

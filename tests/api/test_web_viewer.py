@@ -7,16 +7,12 @@ from __future__ import annotations
 
 import io
 import json
-import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
-from api_support import ROOT, free_port, serve, stop, wait_ready
-from browser_support import offline_page
+from api_support import ROOT
+from browser_support import offline_page, web_server
 from PIL import Image
-
-from api import webassets
 
 pytestmark = pytest.mark.slow
 
@@ -26,18 +22,8 @@ _KEY = "k-viewer"
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    if not (webassets.is_built() and webassets.asset("viewer.js")):
-        if shutil.which("npm") is None:
-            pytest.skip("npm is not installed, so web/ is not built (make web)")
-        pytest.fail("web/ is not built: run `make web`")
-    port = free_port()
-    base = f"http://127.0.0.1:{port}"
-    proc = serve(Path(tmp_path_factory.mktemp("viewer")), port, CGAHAND_API_KEY=_KEY)
-    try:
-        wait_ready(proc, base)
+    with web_server(tmp_path_factory.mktemp("viewer"), _KEY, "viewer.js") as base:
         yield base
-    finally:
-        stop(proc)
 
 
 def phases() -> dict[str, list[int]]:

@@ -17,18 +17,14 @@ received comes back with the index of its step."""
 
 from __future__ import annotations
 
-import shutil
 from collections import Counter
-from pathlib import Path
 
 import httpx
 import numpy as np
 import pytest
-from api_support import ROOT, free_port, serve, stop, wait_ready
-from browser_support import offline_page
+from api_support import ROOT
+from browser_support import offline_page, web_server
 from numpy.testing import assert_allclose
-
-from api import webassets
 
 pytestmark = pytest.mark.slow
 
@@ -126,18 +122,8 @@ def open_page(page, server: str) -> None:
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    if not (webassets.is_built() and webassets.asset("cgahand-client.js") and IWER.is_file()):
-        if shutil.which("npm") is None:
-            pytest.skip("npm is not installed, so web/ is not built (make web)")
-        pytest.fail("web/ is not built (or its node_modules lacks iwer): run `make web`")
-    port = free_port()
-    base = f"http://127.0.0.1:{port}"
-    proc = serve(Path(tmp_path_factory.mktemp("xr")), port, CGAHAND_API_KEY=_KEY)
-    try:
-        wait_ready(proc, base)
+    with web_server(tmp_path_factory.mktemp("xr"), _KEY, "cgahand-client.js", extra=IWER) as base:
         yield base
-    finally:
-        stop(proc)
 
 
 def test_iwer_hands_stream_through_the_client(server):
