@@ -15,7 +15,11 @@ Contact rules, per (hand segment label, object):
 
 * **point**: of the intersection segments of the label's intersecting triangle pairs,
   the midpoint nearest the centroid of all their midpoints (a point on both surfaces,
-  central to the contact patch, never a triangle vertex in general). A label with no
+  never a triangle vertex in general). Where a fingertip presses into a closed surface
+  the intersection is a ring around the patch, so the point lies on the ring, not at
+  the patch's centre, and on a small curved object its normal is tilted from the
+  patch's by the object's curvature over the ring's radius (about 25° on a 3 mm bead
+  pressed 0.4 mm). A label with no
   intersecting pair but vertices inside a watertight object (a piece of hand wholly
   inside) gets the closest surface point of its deepest vertex.
 * **normal**: the object's outward unit face normal of the object triangle of that

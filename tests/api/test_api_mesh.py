@@ -11,6 +11,7 @@ import pytest
 from api_support import assert_problem
 from frames_support import SPHERE, angles_frame, grasp_release_frames, jsonl, new_session
 from numpy.testing import assert_allclose
+from starlette.websockets import WebSocketDisconnect
 
 from service.hand.builtin import default_hand
 from service.hand.joints import SEGMENT_LABELS
@@ -57,6 +58,15 @@ def test_the_mesh_follows_the_skinning_method(client):
 def test_unknown_include_values_are_422(client):
     r = client.post("/v1/validate?include=joints", json=angles_frame(0.5))
     assert_problem(r, 422, contains="mesh")
+    sid = new_session(client)
+    r = client.post(f"/v1/sessions/{sid}/frames?include=joints", json=angles_frame(0.5))
+    assert_problem(r, 422, contains="mesh")
+    assert client.get(f"/v1/sessions/{sid}").json()["frames"] == 0  # nothing ran
+    # the stream is refused with the reason (policy violation, as for a wrong API key)
+    with pytest.raises(WebSocketDisconnect) as closed:
+        with client.websocket_connect(f"/v1/sessions/{sid}/stream?include=joints") as ws:
+            ws.receive_text()
+    assert closed.value.code == 1008 and "mesh" in str(closed.value.reason)
 
 
 def test_session_frames_with_and_without_the_mesh(client):
