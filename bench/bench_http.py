@@ -160,6 +160,32 @@ def request(port: int, method: str, path: str, body: object = None) -> tuple[int
         conn.close()
 
 
+class JsonConnection:
+    """One keep-alive HTTP connection to a loopback server, JSON bodies in and out. A
+    connection the server closed while it was idle (past its keep-alive timeout, while
+    other cases ran) is opened again, as a client would, and counted."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        self.reconnects = 0
+
+    def call(self, method: str, path: str, body: bytes | None = None, status: int = 200):
+        """The reply's JSON (None for an empty body); exits unless it has ``status``."""
+        headers = {"Content-Type": "application/json"} if body is not None else {}
+        try:
+            self.conn.request(method, path, body=body, headers=headers)
+            reply = self.conn.getresponse()
+        except (BrokenPipeError, ConnectionResetError, http.client.RemoteDisconnected):
+            self.conn.close()
+            self.reconnects += 1
+            self.conn.request(method, path, body=body, headers=headers)
+            reply = self.conn.getresponse()
+        data = reply.read()
+        if reply.status != status:
+            raise SystemExit(f"{method} {path}: {reply.status} {data[:300]!r}")
+        return json.loads(data) if data else None
+
+
 def scene_objects(port: int, scene: str) -> list[dict]:
     if scene == "none":
         return []

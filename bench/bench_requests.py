@@ -22,14 +22,13 @@ sessions in the API process, where creating one costs what its engine builds).
 from __future__ import annotations
 
 import argparse
-import http.client
 import json
 import statistics
 import sys
 import time
 from pathlib import Path
 
-from bench_http import GRASP, IN_GRASP, ROOT, Server
+from bench_http import GRASP, IN_GRASP, ROOT, JsonConnection, Server
 from procstats import load_average
 
 KINDS = ("healthz", "validate", "validate+mesh", "create", "delete")
@@ -45,7 +44,8 @@ class Client:
     """One keep-alive connection to a server, with its scene."""
 
     def __init__(self, server: Server) -> None:
-        self.conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+        self.conn = JsonConnection(server.port)
+        self.call = self.conn.call
         box = {"name": "bench box", "primitive": {"type": "box", "extents": [0.04] * 3}}
         created = self.call("POST", "/v1/objects", json.dumps(box).encode(), 201)
         self.objects = [{"object_id": created["id"], "pose": IN_GRASP}]
@@ -54,15 +54,6 @@ class Client:
         # a tree older than include=mesh ignores the parameter: that kind is left out
         reply = self.call("POST", "/v1/validate?include=mesh", self.validate)
         self.mesh = "mesh" in reply
-
-    def call(self, method: str, path: str, body: bytes | None = None, status: int = 200):
-        headers = {"Content-Type": "application/json"} if body is not None else {}
-        self.conn.request(method, path, body=body, headers=headers)
-        reply = self.conn.getresponse()
-        data = reply.read()
-        if reply.status != status:
-            raise SystemExit(f"{method} {path}: {reply.status} {data[:200]!r}")
-        return json.loads(data) if data else None
 
     def timed(self, method: str, path: str, body: bytes | None = None, status: int = 200):
         start = time.perf_counter()

@@ -30,7 +30,6 @@ short run).
 from __future__ import annotations
 
 import argparse
-import http.client
 import json
 import os
 import statistics
@@ -39,7 +38,7 @@ import threading
 import time
 from pathlib import Path
 
-from bench_http import IN_GRASP, Server, frame_bytes
+from bench_http import IN_GRASP, JsonConnection, Server, frame_bytes
 from procstats import load_average
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "api"))
@@ -50,26 +49,9 @@ class Client:
     """One keep-alive connection, and a session on a server (another may serve it)."""
 
     def __init__(self, port: int) -> None:
-        self.conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+        self.conn = JsonConnection(port)
+        self.call = self.conn.call
         self.frame = 0
-        self.reconnects = 0
-
-    def call(self, method: str, path: str, body: bytes | None = None, status: int = 200):
-        headers = {"Content-Type": "application/json"} if body is not None else {}
-        try:
-            self.conn.request(method, path, body=body, headers=headers)
-            reply = self.conn.getresponse()
-        except (BrokenPipeError, ConnectionResetError, http.client.RemoteDisconnected):
-            # the server closed a connection left idle past its keep-alive timeout while
-            # the other cases ran: open another, as a client would
-            self.conn.close()
-            self.reconnects += 1
-            self.conn.request(method, path, body=body, headers=headers)
-            reply = self.conn.getresponse()
-        data = reply.read()
-        if reply.status != status:
-            raise SystemExit(f"{method} {path}: {reply.status} {data[:300]!r}")
-        return json.loads(data) if data else None
 
     def session(self) -> str:
         box = {"name": "bench box", "primitive": {"type": "box", "extents": [0.04] * 3}}
@@ -105,7 +87,7 @@ def per_frame_cost(memory: Server, shared: list[Server], frames: int, rounds: in
         for name in names[r % len(names):] + names[: r % len(names)]:
             medians[name].append(_latency(cases[name], sessions[name], frames))
     anchor = medians["in memory"]
-    reconnects = sum(c.reconnects for clients in cases.values() for c in clients)
+    reconnects = sum(c.conn.reconnects for clients in cases.values() for c in clients)
     print(f"per-frame round trip, {frames} frames x {rounds} rounds (median of round medians;")
     print("added: the median over rounds of the round's difference to in memory):")
     for name, values in medians.items():
