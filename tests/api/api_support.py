@@ -31,6 +31,7 @@ __all__ = [
     "eventually",
     "make_settings",
     "running",
+    "serve_refused",
 ]
 
 HAND_GLB = Path(__file__).resolve().parents[1] / "data" / "webxr-generic-hand" / "right.glb"
@@ -112,6 +113,14 @@ def serve(data_dir: Path, port: int, **extra: str) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
     )
+
+
+def serve_refused(data_dir: Path, **extra: str) -> tuple[int, list[str]]:
+    """Start ``cgahand serve`` with settings it must refuse at start (``extra``): its
+    exit status and the lines it printed, once it exited."""
+    proc = serve(data_dir, free_port(), **extra)
+    out, _ = proc.communicate(timeout=60)
+    return proc.returncode, out.decode().strip().splitlines()
 
 
 def wait_ready(proc: subprocess.Popen, base: str, timeout: float = 30.0) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import psycopg
 import pytest
-from api_support import TestClient, assert_problem, free_port, serve
+from api_support import TestClient, assert_problem, free_port, serve_refused
 from frames_support import GRASP_ANGLES, SPHERE
 from pydantic import ValidationError
 from servers_support import PostgresServer
@@ -141,10 +141,8 @@ def test_database_down_mid_request_is_a_503_and_back_when_it_is(settings_factory
 
 def test_serve_stops_with_one_line_when_the_database_is_unreachable(tmp_path):
     url = f"postgresql://cgahand@127.0.0.1:{free_port()}/nothing"
-    proc = serve(tmp_path, free_port(), CGAHAND_DATABASE_URL=url)
-    out, _ = proc.communicate(timeout=60)
-    lines = out.decode().strip().splitlines()
-    assert proc.returncode == 1
+    returncode, lines = serve_refused(tmp_path, CGAHAND_DATABASE_URL=url)
+    assert returncode == 1
     assert len(lines) == 1 and lines[0].startswith("cgahand: cannot reach the database at ")
     assert "127.0.0.1" in lines[0]
 

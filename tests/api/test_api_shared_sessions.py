@@ -7,7 +7,7 @@ import pickle
 import threading
 
 import pytest
-from api_support import assert_problem, free_port, serve
+from api_support import assert_problem, free_port, serve_refused
 from frames_support import SPHERE, angles_frame, grasp_release_frames, without_timing
 from pydantic import ValidationError
 
@@ -140,10 +140,8 @@ def test_redis_settings_are_checked_at_start(tmp_path):
 
 def test_serve_stops_with_one_line_when_redis_is_unreachable(tmp_path):
     url = f"redis://127.0.0.1:{free_port()}/0"
-    proc = serve(tmp_path, free_port(), CGAHAND_REDIS_URL=url)
-    out, _ = proc.communicate(timeout=60)
-    lines = out.decode().strip().splitlines()
-    assert proc.returncode == 1
+    returncode, lines = serve_refused(tmp_path, CGAHAND_REDIS_URL=url)
+    assert returncode == 1
     assert len(lines) == 1 and lines[0].startswith("cgahand: cannot reach Redis at 127.0.0.1:")
 
 
